@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from simcore.cells import find_pairs
+from simcore.cells import cell_order, find_pairs
 from simcore.observables import (ObservationParams, observe, sphere_slab_volume, slab_solid_volume,
                                  free_surface_height)
 from simcore.packings import fcc_crystal, random_placement
@@ -89,3 +89,17 @@ def test_random_placement_never_overlaps(dilute_bed):
 def test_random_placement_refuses_a_fill_it_cannot_reach():
     with pytest.raises(ValueError, match="fill_fraction"):
         random_placement(100, 6.0, 6.0, stage_rng(0, 0), fill_fraction=0.5)
+
+
+def test_cell_order_numbers_layer_by_layer_and_keeps_every_sphere():
+    pos = random_placement(300, 5.0, 4.0, stage_rng(3, 0))
+    pos[::7, 0] += 5.0                       # unwrapped images sort with their wrapped cell
+    order = cell_order(pos, 5.0, 4.0)
+    assert sorted(order) == list(range(300))
+    cells = np.column_stack([np.floor(pos[order, 1]), np.floor(pos[order, 2] % 4.0),
+                             np.floor(pos[order, 0] % 5.0)])
+    keys = [tuple(c) for c in cells]
+    assert keys == sorted(keys)              # layer, then row, then column
+    # neighbours in space are near in number: consecutive spheres of a layer are close
+    gaps = np.abs(np.diff(pos[order, 1]))
+    assert np.median(gaps) < 0.5 and np.median(np.abs(np.diff(pos[:, 1]))) > 2.0

@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from ..observables import ObservationParams, free_surface_height, slab_solid_volume, SPHERE_VOLUME
+from ..cells import cell_order
 from ..packings import random_placement, fcc_crystal, region_height
 from . import kernels as K
 from .params import DEMParams, choose_dt, shortest_collision_time, stable_dt_bound
@@ -313,6 +314,7 @@ class DEMSimulation:
         quiet_from = 0
         if p.initial == "poured":
             pos_d = random_placement(p.n, p.lx, p.lz, rng, fill_fraction=p.pour.fill_fraction)
+            pos_d = pos_d[cell_order(pos_d, p.lx, p.lz)]     # memory order follows space: a faster force loop
             # do not declare the pour settled before its top could have landed
             top = region_height(p.n, p.lx, p.lz, p.pour.fill_fraction)
             if p.gravity > 0:
