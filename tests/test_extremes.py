@@ -161,6 +161,11 @@ def test_gamma_20_throws_the_spheres_several_bed_heights_and_all_come_back():
         lowest = sim.pos[:, 1].min() / d
         top, low = max(top, lowest), min(low, lowest)
     assert top > 10 * bed_top                 # the whole bed flew (lowest sphere ~27 d up; the highest 43 d)
+    # when the last sphere lands depends on the (chaotic) flight: allow up to 3 s more to come to rest
+    rest_by = total + int(3.0 / sim.dt)
+    while step < rest_by and sim.kinetic_energy() / sim.n >= 1e-8:
+        step += sim.advance(step, 500)
+        low = min(low, sim.pos[:, 1].min() / d)
     pos = sim.positions_in_d()
     assert pos.shape == (32, 3) and np.isfinite(pos).all()
     assert low > 0.45 and pos[:, 1].min() > 0.49             # none below the floor, none tunnelled

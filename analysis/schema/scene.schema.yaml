@@ -109,7 +109,7 @@ properties:
       dt: {anyOf: [{type: number, exclusiveMinimum: 0}, {const: auto}], default: auto}
       steps_per_collision: {type: number, minimum: 1, default: 25, description: "dt = t_c / steps_per_collision"}
       force_dt: {type: boolean, default: false, description: "accept a dt above the stable bound"}
-      skin: {type: number, exclusiveMinimum: 0, default: 0.2, description: "neighbour-list skin, in d"}
+      skin: {type: number, exclusiveMinimum: 0, default: 0.1, description: "neighbour-list skin, in d"}
       overlap_limit: {type: number, exclusiveMinimum: 0, default: 0.05, description: "overlap (in d) that stops a run as unstable"}
       energy_growth: {type: number, exclusiveMinimum: 0, default: 0.01, description: "growth of the undriven mechanical energy (N m g d) that stops a run"}
       check_interval: {type: integer, minimum: 1, default: 250, description: "steps between stability checks"}

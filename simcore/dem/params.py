@@ -10,7 +10,8 @@ from typing import Optional
 
 # Defaults (documented in docs/MODELS.md, section DEM).
 DEFAULT_STEPS_PER_COLLISION = 25.0   # dt = t_c / n
-DEFAULT_SKIN = 0.2                   # neighbour-list skin, in d
+DEFAULT_SKIN = 0.1                   # neighbour-list skin, in d (a settled bed lists 4.1 partners per sphere,
+                                     # 2.7 touching; 0.2 lists 4.8 and runs 5-17 % slower at rest)
 DEFAULT_OVERLAP_LIMIT = 0.05         # overlap / d beyond which a run is declared unstable
 DEFAULT_ENERGY_GROWTH = 0.01         # allowed growth of the undriven mechanical energy, in N m g d
 DEFAULT_CHECK_INTERVAL = 250         # steps between the checks done outside the kernel
