@@ -53,7 +53,8 @@ def reference_params(mu, n=3456, k1=1.0e5, steps_per_collision=25.0):
 def settled_bed(mu, seed=0, n=3456):
     """A DEMSimulation holding the settled poured bed (from the cache when present)."""
     sim = DEMSimulation(reference_params(mu, n))
-    path = CACHE / f"dem_bed_n{n}_mu{mu:g}_seed{seed}_dt{sim.dt:.6e}.npz"
+    # the name changes with whatever changes the poured bed (v2: cell-ordered numbering before the pour)
+    path = CACHE / f"dem_bed_v2_n{n}_mu{mu:g}_seed{seed}_dt{sim.dt:.6e}_skin{sim.params.integrator.skin:g}.npz"
     if path.exists():
         with np.load(path) as z:
             sim.restore({k: z[k] for k in z.files})
