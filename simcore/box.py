@@ -39,3 +39,14 @@ def wrap_lateral(pos, lx, lz):
 @njit(cache=True)
 def minimum_image(dx, length):
     return dx - length * np.rint(dx / length)
+
+
+@njit(cache=True, inline="always")
+def nearest_image(dx, length):
+    """The separation dx of two points with both in [0, length) (or one period
+    out), mapped to its nearest periodic image, |dx| <= length / 2."""
+    if dx > 0.5 * length:
+        return dx - length
+    if dx < -0.5 * length:
+        return dx + length
+    return dx

@@ -72,6 +72,12 @@ of the last nonzero parallel increment, also measured along u.  One step:
 Increase and decrease are decided by the sign of the slip increment along T
 after the rotation of step 1, never by comparing |T| before and after the
 rotation (which the rotation keeps, so that test would always say "equal").
+
+`walton_tangential_regular` is the same law for the common case (a loaded
+contact that carries a force, a normal that turned by less than 0.2 degrees),
+written without a branch so that a loop over many contacts vectorises; it says
+when a contact is outside that case.  `walton_tangential` is the whole law: the
+regular case, else the general path.
 """
 import math
 
@@ -119,19 +125,22 @@ def _float_of(typingctx, i):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def cube_root(x):
-    """x^(1/3) for x >= 0, to within 1e-14 relative (libm's cbrt costs ~20 ns here).
+    """x^(1/3) for x >= 0, to within 1e-14 relative, without a branch (libm's cbrt
+    costs ~20 ns here and stops the contact loop from vectorising).
 
-    A bit-level first guess (relative error < 4 %), then two Halley steps
-    y <- y (y^3 + 2x) / (2 y^3 + x) (cubic convergence).  Arguments below 1e-90
-    (where the intermediate products would underflow far below) give 0: in
-    Walton's law that is a stiffness under 1e-30 K0."""
-    if x < 1e-90:
-        return 0.0
-    y = _float_of(_bits_of(x) // 3 + 0x2A9F7893782DA1CE)
+    A first guess from the high 32 bits of x (exponent and mantissa divided by
+    three, relative error < 4 %; integer arithmetic on 32-bit quantities, which
+    vectorises), then two Halley steps y <- y (y^3 + 2x) / (2 y^3 + x) (cubic
+    convergence).  Arguments below 1e-90 (where the intermediate products would
+    underflow far below) give 0: in Walton's law that is a stiffness under 1e-30 K0."""
+    hi = _bits_of(x) >> 32
+    # hi // 3 as a multiply-shift (exact for 0 <= hi < 2^32), plus the bias of the exponent
+    y = _float_of((((hi * 0xAAAAAAAB) >> 33) + 0x2A9F7893) << 32)
     y3 = y * y * y
     y = y * (y3 + 2.0 * x) / (2.0 * y3 + x)
     y3 = y * y * y
-    return y * (y3 + 2.0 * x) / (2.0 * y3 + x)
+    y = y * (y3 + 2.0 * x) / (2.0 * y3 + x)
+    return y if x >= 1e-90 else 0.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -153,6 +162,75 @@ def stiffness_factor(tmag, rstar, mu_n, increasing):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _tangential_update(ux, uy, uz, tmag, rstar, flag, k_branch, r_turn, mu_n, dsx, dsy, dsz, k0):
+    """Steps 3-7 once the direction u = T/|T| in the current tangent plane, the
+    stiffness of the present branch and r_turn = min(|T|/(mu N), 1) are known;
+    ds is already in the tangent plane.  Branch-free (selects only).
+    Returns (tx, ty, tz, tmag, rstar, flag, sliding)."""
+    # 3. the parallel increment of the force magnitude
+    dpar = -(dsx * ux + dsy * uy + dsz * uz)
+    # 4. turning point: T* takes the current force when the parallel slip reverses
+    reverse = dpar * flag < 0.0
+    rstar = r_turn if reverse else rstar
+    flag = -flag if reverse else flag
+    kt = k0 if reverse else k_branch
+    # 6. update; crossing T = 0 continues the 1D law in the reversed direction
+    tpar = tmag + kt * dpar
+    cross = tpar < 0.0
+    rstar = -rstar if cross else rstar
+    flag = -flag if cross else flag
+    # T = tpar u - K0 ds_perp, ds_perp = ds - (ds.u) u = ds + dpar u
+    tx = tpar * ux - k0 * (dsx + dpar * ux)
+    ty = tpar * uy - k0 * (dsy + dpar * uy)
+    tz = tpar * uz - k0 * (dsz + dpar * uz)
+    # 7. Coulomb limit; the cube-root law itself reaches mu N (with K_T -> 0): full sliding too
+    t2 = tx * tx + ty * ty + tz * tz
+    tm = math.sqrt(t2)
+    capped = t2 > mu_n * mu_n
+    sc = mu_n / tm if capped else 1.0
+    tmag = mu_n if capped else tm
+    return tx * sc, ty * sc, tz * sc, tmag, rstar, flag, tmag >= SLIDING_TOLERANCE * mu_n
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def walton_tangential_regular(tx, ty, tz, tmag, rstar, flag, normal_force, nx, ny, nz, dsx, dsy, dsz, mu, k0):
+    """Walton's law for the common case, without a single branch, so that a loop
+    over many contacts vectorises: a loaded contact (mu N > 0) that already
+    carries a force (|T| > 0), whose normal turned by less than 0.2 degrees in
+    the step (cos^2 of the angle between T and n below 1e-5) and whose bracket
+    has a positive denominator.  Returns the result of walton_tangential and a
+    flag `regular`; where it is False the other values are meaningless and the
+    general walton_tangential must be used."""
+    mu_n = mu * normal_force
+    # the slip increment in the tangent plane
+    dn = dsx * nx + dsy * ny + dsz * nz
+    dsx -= dn * nx
+    dsy -= dn * ny
+    dsz -= dn * nz
+    # 1. rotate T into the tangent plane keeping |T|: u = (T - (T.n) n) / |T - (T.n) n|
+    inv_t = 1.0 / tmag
+    tn = tx * nx + ty * ny + tz * nz
+    c2 = tn * tn * inv_t * inv_t
+    s = inv_t * (1.0 + c2 * (0.5 + 0.375 * c2))      # 1/sqrt(1 - c2) / |T| to 4e-16
+    ux = (tx - tn * nx) * s
+    uy = (ty - tn * ny) * s
+    uz = (tz - tn * nz) * s
+    # 2., 5. bracket of the present branch, (mu N - flag |T|) / (mu N (1 - flag r*)), and
+    # r_turn = |T| / (mu N), from one division
+    num = mu_n - flag * tmag
+    den = mu_n - flag * rstar * mu_n
+    inv = 1.0 / (den * mu_n)
+    b = num * mu_n * inv
+    b = (b if b < 1.0 else 1.0) if num > 0.0 else 0.0
+    r_turn = tmag * den * inv
+    r_turn = r_turn if r_turn < 1.0 else 1.0
+    regular = (tmag > 0.0) & (mu_n > 0.0) & (c2 < 1e-5) & (den > 0.0)
+    tx, ty, tz, tmag, rstar, flag, sliding = _tangential_update(
+        ux, uy, uz, tmag, rstar, flag, k0 * cube_root(b), r_turn, mu_n, dsx, dsy, dsz, k0)
+    return tx, ty, tz, tmag, rstar, flag, sliding, regular
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def walton_tangential(tx, ty, tz, tmag, rstar, flag, normal_force, nx, ny, nz, dsx, dsy, dsz, mu, k0):
     """One step of Walton's tangential law (steps 1-7 of the module docstring).
 
@@ -160,25 +238,21 @@ def walton_tangential(tx, ty, tz, tmag, rstar, flag, normal_force, nx, ny, nz, d
     no square root stands at the head of the step), r* = T*/(mu N) and the
     branch flag (+1 increasing, -1 decreasing).
     Returns (tx, ty, tz, tmag, rstar, flag, sliding)."""
+    otx, oty, otz, otm, ors, ofl, osl, regular = walton_tangential_regular(
+        tx, ty, tz, tmag, rstar, flag, normal_force, nx, ny, nz, dsx, dsy, dsz, mu, k0)
+    if regular:
+        return otx, oty, otz, otm, ors, ofl, osl
     mu_n = mu * normal_force
-    # 2. T* = r* mu N follows the normal force (r* is kept, so T* scales with N).
-    # 5. the stiffness of the branch the contact is on, needed unless it turns now
-    #    (then T* = |T| and the bracket is exactly 1); it depends on the history
-    #    only, so it is computed first, beside the direction work below.
-    k_branch = k0 * cube_root(stiffness_factor(tmag, rstar, mu_n, flag > 0.0))
-    # the slip increment in the tangent plane
     dn = dsx * nx + dsy * ny + dsz * nz
     dsx -= dn * nx
     dsy -= dn * ny
     dsz -= dn * nz
     if tmag > 0.0:
-        # 1. rotate T into the tangent plane keeping |T|: u = (T - (T.n) n) / |T - (T.n) n|
+        # 1. rotate T into the tangent plane keeping |T|, exactly (a large turn of the normal)
         inv_t = 1.0 / tmag
         tn = tx * nx + ty * ny + tz * nz
-        c2 = tn * tn * inv_t * inv_t          # cos^2 of the angle between T and n: tiny
-        if c2 < 1e-5:
-            s = inv_t * (1.0 + c2 * (0.5 + 0.375 * c2))   # 1/sqrt(1 - c2) to 4e-16
-        elif c2 < 1.0:
+        c2 = tn * tn * inv_t * inv_t
+        if c2 < 1.0:
             s = inv_t / math.sqrt(1.0 - c2)
         else:
             s = 0.0
@@ -186,6 +260,8 @@ def walton_tangential(tx, ty, tz, tmag, rstar, flag, normal_force, nx, ny, nz, d
         ux = (tx - tn * nx) * s
         uy = (ty - tn * ny) * s
         uz = (tz - tn * nz) * s
+        # 2., 5. the stiffness of the present branch
+        k_branch = k0 * cube_root(stiffness_factor(tmag, rstar, mu_n, flag > 0.0))
     if tmag == 0.0:
         # 3. a fresh contact: T starts along the slip, on the increasing branch from T* = 0
         s2 = dsx * dsx + dsy * dsy + dsz * dsz
@@ -198,29 +274,5 @@ def walton_tangential(tx, ty, tz, tmag, rstar, flag, normal_force, nx, ny, nz, d
         rstar = 0.0
         flag = 1.0
         k_branch = k0
-    # 3. the parallel increment of the force magnitude
-    dpar = -(dsx * ux + dsy * uy + dsz * uz)
-    # 4. turning point: T* takes the current force when the parallel slip reverses
-    #    (written without branches: the sign of dpar flips unpredictably in a vibrating contact)
     r_turn = min(tmag / mu_n, 1.0) if mu_n > 0.0 else 0.0
-    reverse = dpar * flag < 0.0
-    rstar = r_turn if reverse else rstar
-    flag = -flag if reverse else flag
-    kt = k0 if reverse else k_branch
-    # 6. update; crossing T = 0 continues the 1D law in the reversed direction
-    tpar = tmag + kt * dpar
-    if tpar < 0.0:
-        rstar = -rstar
-        flag = -flag
-    # T = tpar u - K0 ds_perp, ds_perp = ds - (ds.u) u = ds + dpar u
-    tx = tpar * ux - k0 * (dsx + dpar * ux)
-    ty = tpar * uy - k0 * (dsy + dpar * uy)
-    tz = tpar * uz - k0 * (dsz + dpar * uz)
-    # 7. Coulomb limit
-    t2 = tx * tx + ty * ty + tz * tz
-    if t2 > mu_n * mu_n:
-        s = mu_n / math.sqrt(t2) if t2 > 0.0 else 0.0
-        return tx * s, ty * s, tz * s, mu_n, rstar, flag, True
-    tmag = math.sqrt(t2)
-    # the cube-root law itself reaches mu N (with K_T -> 0): that is full sliding too
-    return tx, ty, tz, tmag, rstar, flag, tmag >= SLIDING_TOLERANCE * mu_n
+    return _tangential_update(ux, uy, uz, tmag, rstar, flag, k_branch, r_turn, mu_n, dsx, dsy, dsz, k0)

@@ -174,6 +174,27 @@ def test_resume_from_a_checkpoint_repeats_the_run_bit_for_bit():
     assert np.array_equal(a.pos, b.pos) and np.array_equal(a.th, b.th)
 
 
+def test_a_run_does_not_depend_on_how_it_is_split_into_kernel_calls():
+    """The frictional kernel works from a contact list that it rebuilds in every call and
+    changes as contacts open and close; the result may not depend on the call boundaries."""
+    drive = Drive(frequency=15.0, amplitude=0.3 * 0.02, relax_time=0.02)
+    p = DEMParams(n=48, lx=4.0, lz=4.0, material=Material(friction=0.3), initial="crystal", drive=drive)
+    runs = []
+    for chunks in ([3000], [1] * 50 + [7, 913, 1, 1, 1006] + [1] * 22 + [1000]):
+        s = DEMSimulation(p)
+        s.prepare(stage_rng(0, 0))
+        s._set_drive(drive.amplitude, 2 * np.pi * drive.frequency, drive.motion_time)   # the bed is thrown
+        step = 0
+        for c in chunks:
+            step += s.advance(step, c)
+        assert step == 3000
+        runs.append(s)
+    a, b = runs
+    assert a.D[K.D_REBUILDS] > 0                     # contacts opened, closed and were rebuilt
+    for name in ("pos", "vel", "omg", "amax", "th", "famax", "fth"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
 def test_vibration_is_rounded_to_whole_half_periods():
     dr = Drive(mode="vibration", frequency=10.0, amplitude=1e-3, duration=0.12)
     assert dr.motion_time == pytest.approx(0.15)

@@ -24,6 +24,13 @@ into (maximum overlap, rebuilds, error codes).
 The floor contact of each sphere is handled directly (no list entry): n = +y,
 alpha = d/2 - (y - y_floor(t)), infinite mass.
 
+With friction the forces are evaluated over a contact list
+(simcore.dem.contacts): the touching pairs and floor contacts in
+structure-of-arrays blocks, built from amax/th/famax/fth at the start of every
+call and after every rebuild and written back before returning, so that the two
+contact laws run as one vectorised loop.  The arrays above stay the state (what
+checkpoints, the census and the tests read).  mu = 0 keeps the single pass below.
+
 Velocity Verlet, with forces evaluated after the drift: the slip increment of a
 contact is dt times the relative tangential velocity at the half step, which
 is the relative displacement over the step.  The closing half kick of a step is
@@ -37,7 +44,8 @@ from numba import njit
 
 from ..box import wrap_lateral
 from ..cells import cell_of_point
-from ..contact import walton_tangential, SLIDING_TOLERANCE
+from ..contact import SLIDING_TOLERANCE
+from . import contacts as C
 
 TH = 6          # tangential history record: tx, ty, tz, |T|, r* = T*/(mu N), flag
 T_MAG, T_STAR, T_FLAG = 3, 4, 5
@@ -50,7 +58,7 @@ NP = 19
 # indices into D
 D_MAX_ALPHA, D_MAX_I, D_MAX_J, D_REBUILDS, D_ERROR, D_ERR_I, D_ERR_J, D_ERR_STEP = range(8)
 ND = 8
-ERR_NONE, ERR_OVERLAP, ERR_OVERFLOW = 0, 1, 2
+ERR_NONE, ERR_OVERLAP, ERR_OVERFLOW, ERR_CONTACTS = 0, 1, 2, 3
 
 
 @njit(cache=True, error_model="numpy")
@@ -329,153 +337,6 @@ def forces_frictionless(pos, frc, nb, nbn, amax, famax, yf, P, D):
         frc[i, 2] += fzi
 
 
-@njit(cache=True, error_model="numpy")
-def forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, yf, slip_dt, P, D):
-    """Add the contact forces to frc (gravity on entry) and the torques to trq (zero
-    on entry), updating the normal and tangential history.  slip_dt multiplies the
-    relative velocities into slip increments (0 for a force evaluation without motion)."""
-    n = pos.shape[0]
-    d = P[P_D]
-    rad = P[P_R]
-    k1 = P[P_K1]
-    k2 = P[P_K2]
-    dk = k2 - k1
-    k0 = P[P_K0]
-    mu = P[P_MU]
-    lx = P[P_LX]
-    lz = P[P_LZ]
-    hlx = 0.5 * lx
-    hlz = 0.5 * lz
-    d2 = d * d
-    amax_seen = D[D_MAX_ALPHA]
-    for i in range(n):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
-        zi = pos[i, 2]
-        vxi = vel[i, 0]
-        vyi = vel[i, 1]
-        vzi = vel[i, 2]
-        wxi = omg[i, 0]
-        wyi = omg[i, 1]
-        wzi = omg[i, 2]
-        fxi = 0.0
-        fyi = 0.0
-        fzi = 0.0
-        qxi = 0.0
-        qyi = 0.0
-        qzi = 0.0
-        # floor: n = +y; slip of the surface point -R n: v - R (w x y) = (vx + R wz, ., vz - R wx)
-        alpha = rad - (yi - yf)
-        if alpha > 0.0:
-            am = famax[i]
-            if alpha >= am:
-                fn = k1 * alpha
-                famax[i] = alpha
-            else:
-                fn = k2 * alpha - dk * am
-                if fn < 0.0:
-                    fn = 0.0
-            if alpha > amax_seen:
-                amax_seen = alpha
-                _overlap_seen(D, alpha, i, -1)
-            tx, ty, tz, tm, ts, fl, sl = walton_tangential(
-                fth[i, 0], fth[i, 1], fth[i, 2], fth[i, T_MAG], fth[i, T_STAR], fth[i, T_FLAG], fn, 0.0, 1.0, 0.0, (vxi + rad * wzi) * slip_dt, 0.0, (vzi - rad * wxi) * slip_dt, mu, k0)
-            fth[i, 0] = tx
-            fth[i, 1] = ty
-            fth[i, 2] = tz
-            fth[i, T_MAG] = tm
-            fth[i, T_STAR] = ts
-            fth[i, T_FLAG] = fl
-            fxi += tx
-            fyi += fn + ty
-            fzi += tz
-            # torque (-R n) x T with n = y: -R (tz, 0, -tx)
-            qxi -= rad * tz
-            qzi += rad * tx
-        elif famax[i] != 0.0:
-            famax[i] = 0.0
-            for c in range(TH):
-                fth[i, c] = 0.0
-        for k in range(nbn[i]):
-            j = nb[i, k]
-            dx = xi - pos[j, 0]
-            if dx > hlx:
-                dx -= lx
-            elif dx < -hlx:
-                dx += lx
-            dz = zi - pos[j, 2]
-            if dz > hlz:
-                dz -= lz
-            elif dz < -hlz:
-                dz += lz
-            dy = yi - pos[j, 1]
-            r2 = dx * dx + dy * dy + dz * dz
-            if r2 >= d2:
-                if amax[i, k] != 0.0:
-                    amax[i, k] = 0.0
-                    for c in range(TH):
-                        th[i, k, c] = 0.0
-                continue
-            r = math.sqrt(r2)
-            inv_r = 1.0 / r
-            nx = dx * inv_r
-            ny = dy * inv_r
-            nz = dz * inv_r
-            alpha = d - r
-            am = amax[i, k]
-            if alpha >= am:
-                fn = k1 * alpha
-                amax[i, k] = alpha
-            else:
-                fn = k2 * alpha - dk * am
-                if fn < 0.0:
-                    fn = 0.0
-            if alpha > amax_seen:
-                amax_seen = alpha
-                _overlap_seen(D, alpha, i, j)
-            # relative velocity of the contact points: v_i - v_j - R (w_i + w_j) x n
-            wx = wxi + omg[j, 0]
-            wy = wyi + omg[j, 1]
-            wz = wzi + omg[j, 2]
-            vrx = vxi - vel[j, 0] - rad * (wy * nz - wz * ny)
-            vry = vyi - vel[j, 1] - rad * (wz * nx - wx * nz)
-            vrz = vzi - vel[j, 2] - rad * (wx * ny - wy * nx)
-            tx, ty, tz, tm, ts, fl, sl = walton_tangential(
-                th[i, k, 0], th[i, k, 1], th[i, k, 2], th[i, k, T_MAG], th[i, k, T_STAR], th[i, k, T_FLAG],
-                fn, nx, ny, nz, vrx * slip_dt, vry * slip_dt, vrz * slip_dt, mu, k0)
-            th[i, k, 0] = tx
-            th[i, k, 1] = ty
-            th[i, k, 2] = tz
-            th[i, k, T_MAG] = tm
-            th[i, k, T_STAR] = ts
-            th[i, k, T_FLAG] = fl
-            fx = fn * nx + tx
-            fy = fn * ny + ty
-            fz = fn * nz + tz
-            fxi += fx
-            fyi += fy
-            fzi += fz
-            frc[j, 0] -= fx
-            frc[j, 1] -= fy
-            frc[j, 2] -= fz
-            # both spheres get the torque -R (n x T)
-            cx = rad * (ny * tz - nz * ty)
-            cy = rad * (nz * tx - nx * tz)
-            cz = rad * (nx * ty - ny * tx)
-            qxi -= cx
-            qyi -= cy
-            qzi -= cz
-            trq[j, 0] -= cx
-            trq[j, 1] -= cy
-            trq[j, 2] -= cz
-        frc[i, 0] += fxi
-        frc[i, 1] += fyi
-        frc[i, 2] += fzi
-        trq[i, 0] += qxi
-        trq[i, 1] += qyi
-        trq[i, 2] += qzi
-
-
 # --- time stepping -----------------------------------------------------------
 
 @njit(cache=True, error_model="numpy")
@@ -493,10 +354,30 @@ def initial_forces_frictionless(pos, frc, nb, nbn, amax, famax, yf, P, D):
 
 
 @njit(cache=True, error_model="numpy")
-def initial_forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, yf, P, D):
+def _forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot, m,
+                       yf, slip_dt, P, D):
+    """Contact forces and torques added to frc and trq (simcore.dem.contacts); returns
+    the new number of listed contacts, or -1 (and ERR_CONTACTS in D) when the list is full."""
+    m = C.forces(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot, m,
+                 yf, slip_dt, P[P_D], P[P_R], P[P_K1], P[P_K2], P[P_K0], P[P_MU], P[P_LX], P[P_LZ], D)
+    if m < 0:
+        D[D_ERROR] = ERR_CONTACTS
+    return m
+
+
+@njit(cache=True, error_model="numpy")
+def initial_forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot,
+                              yf, P, D):
     _set_gravity(frc, P[P_M] * P[P_G])
     trq[:, :] = 0.0
-    forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, yf, 0.0, P, D)
+    m = C.load(nb, nbn, amax, th, famax, fth, P[P_R], P[P_D], S, ci, cj, ck, slot, fslot)
+    if m >= 0:
+        m = _forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot,
+                               m, yf, 0.0, P, D)
+    if m >= 0:
+        C.store(S, m, ci, cj, ck, amax, th, famax, fth)
+    else:
+        D[D_ERROR] = ERR_CONTACTS
 
 
 @njit(cache=True, error_model="numpy")
@@ -560,8 +441,11 @@ def advance_frictionless(pos, vel, frc, ref, nb, nbn, amax, famax, P, D, step0, 
 
 
 @njit(cache=True, error_model="numpy")
-def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, fth, P, D, step0, nsteps):
-    """As advance_frictionless, with rotation and Walton's tangential law."""
+def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot,
+                       P, D, step0, nsteps):
+    """As advance_frictionless, with rotation and Walton's tangential law.  The
+    contacts run from a contact list (simcore.dem.contacts) built from amax/th at
+    the start and after every rebuild, and written back before returning."""
     n = pos.shape[0]
     dt = P[P_DT]
     hdt = 0.5 * dt
@@ -570,6 +454,11 @@ def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, f
     weight = P[P_M] * P[P_G]
     lim2 = P[P_REBUILD2]
     limit = P[P_OVERLAP_LIMIT]
+    m = C.load(nb, nbn, amax, th, famax, fth, P[P_R], P[P_D], S, ci, cj, ck, slot, fslot)
+    if m < 0:
+        D[D_ERROR] = ERR_CONTACTS
+        D[D_ERR_STEP] = step0
+        return 0
     for s in range(nsteps):
         maxd2 = 0.0
         for i in range(n):
@@ -602,6 +491,7 @@ def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, f
             if e2 > maxd2:
                 maxd2 = e2
         if maxd2 > lim2:
+            C.store(S, m, ci, cj, ck, amax, th, famax, fth)
             bad = rebuild(pos, ref, P[P_LX], P[P_LZ], P[P_RC], nb, nbn, amax, th, True)
             D[D_REBUILDS] += 1
             if bad >= 0:
@@ -609,15 +499,26 @@ def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, f
                 D[D_ERR_I] = bad
                 D[D_ERR_STEP] = step0 + s + 1
                 return s
+            m = C.load(nb, nbn, amax, th, famax, fth, P[P_R], P[P_D], S, ci, cj, ck, slot, fslot)
+            if m < 0:
+                D[D_ERROR] = ERR_CONTACTS
+                D[D_ERR_STEP] = step0 + s + 1
+                return s
         t = (step0 + s + 1) * dt
         yf = floor_height(t, P[P_AMP], P[P_OMEGA], P[P_TMOTION])
-        forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, yf, dt, P, D)
+        m = _forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot,
+                               m, yf, dt, P, D)
+        if m < 0:
+            D[D_ERR_STEP] = step0 + s + 1
+            return s + 1
         if D[D_MAX_ALPHA] > limit:
+            C.store(S, m, ci, cj, ck, amax, th, famax, fth)
             D[D_ERROR] = ERR_OVERLAP
             D[D_ERR_I] = D[D_MAX_I]
             D[D_ERR_J] = D[D_MAX_J]
             D[D_ERR_STEP] = step0 + s + 1
             return s + 1
+    C.store(S, m, ci, cj, ck, amax, th, famax, fth)
     if nsteps > 0:
         for i in range(n):
             vel[i, 0] += hdt * frc[i, 0] * inv_m

@@ -21,11 +21,14 @@ import numpy as np
 from ..observables import ObservationParams, free_surface_height, slab_solid_volume, SPHERE_VOLUME
 from ..cells import cell_order
 from ..packings import random_placement, fcc_crystal, region_height
+from . import contacts as C
 from . import kernels as K
 from .params import DEMParams, choose_dt, shortest_collision_time, stable_dt_bound
 
 NEIGHBOUR_CAPACITY = 32   # half-list entries per sphere; spheres within (1 + skin) d of one sphere
                           # number well under 32 unless the packing has broken down
+MAX_CONTACTS_PER_SPHERE = 8   # listed contacts per sphere on average: at most 6 pairs (12 neighbours,
+                              # each pair counted once) and the floor; more means overlapping spheres
 CONSECUTIVE_QUIET_CHECKS = 2
 
 
@@ -85,6 +88,8 @@ class DEMSimulation:
             self.trq = np.zeros((n, 3))
             self.th = np.zeros((n, NEIGHBOUR_CAPACITY, K.TH))
             self.fth = np.zeros((n, K.TH))
+            # the kernels' working copy of the touching pairs (rebuilt from amax/th in every call)
+            self._contacts = C.allocate(n, NEIGHBOUR_CAPACITY, MAX_CONTACTS_PER_SPHERE)
         else:   # mu = 0: no rotation, no tangential history, not even allocated
             self.omg = self.trq = self.th = self.fth = None
         P = np.zeros(K.NP)
@@ -168,17 +173,24 @@ class DEMSimulation:
     def _initial_forces(self, y_floor):
         if self.frictional:
             K.initial_forces_frictional(self.pos, self.vel, self.omg, self.frc, self.trq, self.nb, self.nbn,
-                                        self.amax, self.th, self.famax, self.fth, y_floor, self.P, self.D)
+                                        self.amax, self.th, self.famax, self.fth, *self._contacts, y_floor,
+                                        self.P, self.D)
+            self._raise_if_contacts_overflowed("the initial force evaluation")
         else:
             K.initial_forces_frictionless(self.pos, self.frc, self.nb, self.nbn, self.amax, self.famax,
                                           y_floor, self.P, self.D)
+
+    def _raise_if_contacts_overflowed(self, where):
+        if int(self.D[K.D_ERROR]) == K.ERR_CONTACTS:
+            raise DEMInstability(f"DEM unstable in {where}: more than {MAX_CONTACTS_PER_SPHERE} contacts per sphere "
+                                 "on average (spheres overlapping far beyond a packing)")
 
     def advance(self, step0, nsteps, where="stage"):
         """Run nsteps of the current stage (its step step0 + 1 comes next); raise on breakdown."""
         if self.frictional:
             done = K.advance_frictional(self.pos, self.vel, self.omg, self.frc, self.trq, self.ref, self.nb,
-                                        self.nbn, self.amax, self.th, self.famax, self.fth, self.P, self.D,
-                                        step0, nsteps)
+                                        self.nbn, self.amax, self.th, self.famax, self.fth, *self._contacts,
+                                        self.P, self.D, step0, nsteps)
         else:
             done = K.advance_frictionless(self.pos, self.vel, self.frc, self.ref, self.nb, self.nbn,
                                           self.amax, self.famax, self.P, self.D, step0, nsteps)
@@ -194,6 +206,8 @@ class DEMSimulation:
                     f"DEM unstable in {where} at t = {t:.6g} s (step {step}, dt = {self.dt:.4g} s): overlap "
                     f"{self.D[K.D_MAX_ALPHA] / self.material.diameter:.4g} d between particle {i} and {partner} "
                     f"exceeds the limit {self.params.integrator.overlap_limit:g} d")
+            if err == K.ERR_CONTACTS:
+                self._raise_if_contacts_overflowed(f"{where} at t = {t:.6g} s (step {step})")
             raise DEMInstability(
                 f"DEM unstable in {where} at t = {t:.6g} s (step {step}): particle {i} has more than "
                 f"{NEIGHBOUR_CAPACITY} neighbours within {1 + self.params.integrator.skin:g} d")
