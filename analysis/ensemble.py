@@ -61,6 +61,24 @@ def records(params):
             for row in params.to_dict("records")]   # keeps integer seeds integer
 
 
+def swept_points(ds, swept):
+    """(point, selection) for every combination of the swept coordinates present in ds,
+    point = {dim: value}; one ({}, ds) when none is."""
+    swept = [d for d in swept if d in ds.dims]
+    if not swept:
+        return [({}, ds)]
+    stacked = ds.stack(_p=swept)
+    points = [{d: stacked.isel(_p=k)[d].item() for d in swept} for k in range(stacked.sizes["_p"])]
+    return [(point, ds.sel(point)) for point in points]
+
+
+def point_label(point, names=None):
+    """'gamma = 0.25, seed = 3' (names maps a dimension to the symbol shown for it)."""
+    names = names or {}
+    return ", ".join(f"{names.get(k, k)} = " + (f"{v:g}" if isinstance(v, (float, np.floating)) else str(v))
+                     for k, v in point.items())
+
+
 def cube(files, params: pd.DataFrame):
     """open_cube with the points given as a table (one row per file, columns = dims)."""
     return open_cube(files, records(params))

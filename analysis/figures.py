@@ -8,30 +8,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .ensemble import point_label, swept_points  # noqa: E402
+
 SYMBOLS = {"gamma": "γ", "Gamma": "Γ", "lam": "λ", "match_gamma": "γ (matched)", "friction": "μ",
            "frequency": "f", "amplitude_over_d": "a/d", "restitution": "e", "n_particles": "N", "point": ""}
 UNITS = {"frequency": " (Hz)"}
 
 
-def _label(point):
-    parts = []
-    for k, v in point.items():
-        v = f"{v:g}" if isinstance(v, (float, np.floating)) else str(v)
-        parts.append(f"{SYMBOLS.get(k, k)} = {v}")
-    return ", ".join(parts)
-
-
 def _points(ds, swept):
     """(label, selection) for every combination of the swept coordinates present in ds."""
-    swept = [d for d in swept if d in ds.dims]
-    if not swept:
-        return [(None, ds)]
-    stacked = ds.stack(_p=swept)
-    out = []
-    for k in range(stacked.sizes["_p"]):
-        s = stacked.isel(_p=k)
-        out.append((_label({d: s[d].item() for d in swept}), ds.sel({d: s[d].item() for d in swept})))
-    return out
+    return [(point_label(point, SYMBOLS) if point else None, sel) for point, sel in swept_points(ds, swept)]
 
 
 def _save(fig, path):

@@ -12,7 +12,7 @@ import xarray as xr
 
 from . import fits as F
 from . import microstructure as M
-from .ensemble import summarize
+from .ensemble import point_label, summarize, swept_points
 
 KINDS = ("nu_vs_tap", "nu_vs_parameter", "fits", "profiles", "coordination", "voronoi", "portrait", "nu_vs_time")
 SUMMARY_SUFFIXES = ("_mean", "_sigma", "_stderr")
@@ -194,11 +194,7 @@ def comparison(datasets, swept_by_sweep):
     for name, ds in datasets.items():
         swept = [d for d in swept_by_sweep[name] if d in ds.dims]
         stacked = ds[["nu_mean", "nu_stderr"]].stack(curve=swept) if swept else ds[["nu_mean", "nu_stderr"]].expand_dims(curve=[0])
-        labels = []
-        for k in range(stacked.sizes["curve"]):
-            point = {d: stacked.isel(curve=k)[d].item() for d in swept}
-            labels.append(f"{name}: " + ", ".join(f"{d} = {v:g}" if isinstance(v, float) else f"{d} = {v}"
-                                                  for d, v in point.items()))
+        labels = [f"{name}: " + point_label(point) for point, _ in swept_points(ds, swept)]
         stacked = stacked.drop_vars([c for c in stacked.coords if c not in ("tap",)])
         pieces.append(stacked.assign_coords(curve=labels))
     ntap = min(p.sizes["tap"] for p in pieces)

@@ -4,6 +4,8 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from .ensemble import point_label, swept_points
+
 
 def _pm(v, e, digits=4):
     if v is None or not np.isfinite(v):
@@ -12,14 +14,7 @@ def _pm(v, e, digits=4):
 
 
 def _points(ds, swept):
-    swept = [d for d in swept if d in ds.dims]
-    if not swept:
-        return [("(all)", ds)]
-    st = ds.stack(_p=swept)
-    def fmt(v):
-        return f"{v:g}" if isinstance(v, float) else str(v)
-    return [(", ".join(f"{d} = {fmt(st.isel(_p=k)[d].item())}" for d in swept),
-             ds.sel({d: st.isel(_p=k)[d].item() for d in swept})) for k in range(st.sizes["_p"])]
+    return [(point_label(point) if point else "(all)", sel) for point, sel in swept_points(ds, swept)]
 
 
 def _nu_vs_parameter(ds, swept):
