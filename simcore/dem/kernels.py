@@ -42,7 +42,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..box import wrap_lateral
+from ..box import nearest_image, wrap_lateral
 from ..cells import cell_of_point
 from ..contact import SLIDING_TOLERANCE
 from . import contacts as C
@@ -137,8 +137,6 @@ def neighbour_lists(pos, lx, lz, rc, cap):
     nbn = np.zeros(n, dtype=np.int32)
     xs = np.empty(3, dtype=np.int64)
     zs = np.empty(3, dtype=np.int64)
-    hlx = 0.5 * lx
-    hlz = 0.5 * lz
     rc2 = rc * rc
     for i in range(n):
         c = cell[i]
@@ -175,16 +173,8 @@ def neighbour_lists(pos, lx, lz, rc, cap):
                         j = order[q]
                         if j <= i:
                             continue
-                        dx = xi - pos[j, 0]
-                        if dx > hlx:
-                            dx -= lx
-                        elif dx < -hlx:
-                            dx += lx
-                        dz = zi - pos[j, 2]
-                        if dz > hlz:
-                            dz -= lz
-                        elif dz < -hlz:
-                            dz += lz
+                        dx = nearest_image(xi - pos[j, 0], lx)
+                        dz = nearest_image(zi - pos[j, 2], lz)
                         dy = yi - pos[j, 1]
                         if dx * dx + dy * dy + dz * dz <= rc2:
                             k = nbn[i]
@@ -263,8 +253,6 @@ def forces_frictionless(pos, frc, nb, nbn, amax, famax, yf, P, D):
     dk = k2 - k1
     lx = P[P_LX]
     lz = P[P_LZ]
-    hlx = 0.5 * lx
-    hlz = 0.5 * lz
     d2 = d * d
     amax_seen = D[D_MAX_ALPHA]
     for i in range(n):
@@ -293,16 +281,8 @@ def forces_frictionless(pos, frc, nb, nbn, amax, famax, yf, P, D):
             famax[i] = 0.0
         for k in range(nbn[i]):
             j = nb[i, k]
-            dx = xi - pos[j, 0]
-            if dx > hlx:
-                dx -= lx
-            elif dx < -hlx:
-                dx += lx
-            dz = zi - pos[j, 2]
-            if dz > hlz:
-                dz -= lz
-            elif dz < -hlz:
-                dz += lz
+            dx = nearest_image(xi - pos[j, 0], lx)
+            dz = nearest_image(zi - pos[j, 2], lz)
             dy = yi - pos[j, 1]
             r2 = dx * dx + dy * dy + dz * dz
             if r2 >= d2:
@@ -366,18 +346,25 @@ def _forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S
 
 
 @njit(cache=True, error_model="numpy")
+def _load_contacts(nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot, P, D):
+    """The contact list from the history arrays; its length, or -1 (and ERR_CONTACTS in D) when full."""
+    m = C.load(nb, nbn, amax, th, famax, fth, P[P_R], P[P_D], S, ci, cj, ck, slot, fslot)
+    if m < 0:
+        D[D_ERROR] = ERR_CONTACTS
+    return m
+
+
+@njit(cache=True, error_model="numpy")
 def initial_forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot,
                               yf, P, D):
     _set_gravity(frc, P[P_M] * P[P_G])
     trq[:, :] = 0.0
-    m = C.load(nb, nbn, amax, th, famax, fth, P[P_R], P[P_D], S, ci, cj, ck, slot, fslot)
+    m = _load_contacts(nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot, P, D)
     if m >= 0:
         m = _forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot,
                                m, yf, 0.0, P, D)
     if m >= 0:
         C.store(S, m, ci, cj, ck, amax, th, famax, fth)
-    else:
-        D[D_ERROR] = ERR_CONTACTS
 
 
 @njit(cache=True, error_model="numpy")
@@ -454,9 +441,8 @@ def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, f
     weight = P[P_M] * P[P_G]
     lim2 = P[P_REBUILD2]
     limit = P[P_OVERLAP_LIMIT]
-    m = C.load(nb, nbn, amax, th, famax, fth, P[P_R], P[P_D], S, ci, cj, ck, slot, fslot)
+    m = _load_contacts(nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot, P, D)
     if m < 0:
-        D[D_ERROR] = ERR_CONTACTS
         D[D_ERR_STEP] = step0
         return 0
     for s in range(nsteps):
@@ -499,9 +485,8 @@ def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, f
                 D[D_ERR_I] = bad
                 D[D_ERR_STEP] = step0 + s + 1
                 return s
-            m = C.load(nb, nbn, amax, th, famax, fth, P[P_R], P[P_D], S, ci, cj, ck, slot, fslot)
+            m = _load_contacts(nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot, P, D)
             if m < 0:
-                D[D_ERROR] = ERR_CONTACTS
                 D[D_ERR_STEP] = step0 + s + 1
                 return s
         t = (step0 + s + 1) * dt
