@@ -175,22 +175,45 @@ def test_resume_from_a_checkpoint_repeats_the_run_bit_for_bit():
 
 
 def test_a_run_does_not_depend_on_how_it_is_split_into_kernel_calls():
-    """The frictional kernel works from a contact list that it rebuilds in every call and
-    changes as contacts open and close; the result may not depend on the call boundaries."""
+    """The frictional kernel works from a contact list that it builds in every call and
+    again as the spheres move; the result may not depend on the call boundaries."""
     drive = Drive(frequency=15.0, amplitude=0.3 * 0.02, relax_time=0.02)
     p = DEMParams(n=48, lx=4.0, lz=4.0, material=Material(friction=0.3), initial="crystal", drive=drive)
     runs = []
-    for chunks in ([3000], [1] * 50 + [7, 913, 1, 1, 1006] + [1] * 22 + [1000]):
+    # 40 000 steps: thrown off the floor, in flight and landing again (new contacts)
+    for chunks in ([40000], [1] * 50 + [7, 913, 1, 1, 1006] + [1] * 22 + [1000, 20000, 1, 1, 3, 16995]):
         s = DEMSimulation(p)
         s.prepare(stage_rng(0, 0))
         s._set_drive(drive.amplitude, 2 * np.pi * drive.frequency, drive.motion_time)   # the bed is thrown
         step = 0
         for c in chunks:
             step += s.advance(step, c)
-        assert step == 3000
+        assert step == 40000
         runs.append(s)
     a, b = runs
     assert a.D[K.D_REBUILDS] > 0                     # contacts opened, closed and were rebuilt
+    for name in ("pos", "vel", "omg", "amax", "th", "famax", "fth"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+def test_the_contact_list_margin_changes_nothing_but_speed():
+    """The contact list holds the pairs closer than (1 + margin) d and is built again
+    before a pair outside it can touch.  Listing every neighbour-list pair (margin
+    0.2 d, above the skin) must give the same run bit for bit: a touching pair the
+    list missed, or history lost at a build, would show."""
+    drive = Drive(frequency=15.0, amplitude=0.3 * 0.02, relax_time=0.02)
+    p = DEMParams(n=48, lx=4.0, lz=4.0, material=Material(friction=0.3), initial="crystal", drive=drive)
+    runs = []
+    for margin in (None, 0.2):
+        s = DEMSimulation(p)
+        if margin is not None:
+            s.P[K.P_MARGIN] = margin * p.material.diameter
+        s.prepare(stage_rng(0, 0))
+        s._set_drive(drive.amplitude, 2 * np.pi * drive.frequency, drive.motion_time)   # the bed is thrown
+        assert s.advance(0, 40000) == 40000          # up, in flight and landing again (new contacts)
+        runs.append(s)
+    a, b = runs
+    assert a.D[K.D_LIST_BUILDS] > 10 * b.D[K.D_LIST_BUILDS] > 0   # the narrow list was built again and again
     for name in ("pos", "vel", "omg", "amax", "th", "famax", "fth"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
 

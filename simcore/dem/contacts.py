@@ -1,27 +1,35 @@
-"""The touching pairs of a frictional bed, kept from step to step as a contact list
-in structure-of-arrays blocks, so that both contact laws run as one loop without
-branches that the compiler vectorises (four contacts per AVX2 instruction).
+"""The near pairs of a frictional bed, kept as a contact list in structure-of-arrays
+blocks, so that both contact laws run as one loop without branches that the
+compiler vectorises (four contacts per AVX2 instruction).
 
 Why: evaluated pair by pair inside the neighbour loop, Walton's tangential law is
 one long serial chain per contact (normal force, bracket, cube root, update,
 Coulomb cap) and the core waits on it; over a block of contacts in separate
 arrays the chains of four contacts run side by side (docs/MODELS.md, Cost).
 
+The list holds every pair of the neighbour list closer than d + margin (and every
+floor contact closer than d/2 + margin), touching or not, and stays fixed until
+the spheres have moved far enough that a pair outside it could touch
+(`valid`): then, as after every neighbour-list rebuild and at the start of every
+kernel call, it is built again.  Between builds nothing is added or dropped, so a
+step has no per-pair contact test; a listed pair that does not touch gets zero
+force and zero history from the same branch-free loop, which is exactly what the
+canonical history holds for a pair that does not touch.
+
 The list is a cache of the canonical history, which stays where the rest of the
 code expects it (amax, th per neighbour-list entry; famax, fth per sphere for the
-floor): `load` builds the list from it at the start of every kernel call and after
-every neighbour-list rebuild, `store` writes it back at the end.  Between the two,
-a step
-  1. walks the neighbour rows and adds the pairs that started touching and drops
-     those that separated (rare events at rest; the slot maps point from a row
-     entry to its contact),
-  2. gathers separation, relative velocity and summed spin of every contact,
-  3. evaluates geometry, the Walton-Braun normal law and the regular case of
+floor): `build` takes it from there, `store` writes it back.  Layout: the pair
+lanes row by row in neighbour-list order (row i is rowptr[i] to rowptr[i + 1],
+rowptr[n] pair lanes in all), then the floor lanes (fslot[i] is sphere i's, -1
+if none).  A step
+  1. gathers separation, relative velocity and summed spin of every lane
+     (`gather`; the periodic image of a pair is fixed at the build),
+  2. evaluates geometry, the Walton-Braun normal law and the regular case of
      Walton's tangential law over each block (vectorised), then the general law
-     for the few contacts outside the regular case,
-  4. adds forces and torques to the spheres by walking the rows again, so the
-     order of the sums is the order of the rows and does not depend on where
-     contacts sit in the list: a run does not depend on how it is split into calls.
+     for the few touching contacts outside the regular case (`laws`),
+  3. adds forces and torques to the spheres in list order (`scatter`), so the
+     order of every sum is the order of the neighbour rows: a run does not depend
+     on when the list was built, nor on how it is split into calls.
 
 Lane c lives in block c // BLOCK at offset c % BLOCK of one flat array; the rows of
 a block are at compile-time constant offsets (multiples of ROW), which is what
@@ -35,114 +43,89 @@ from numba import njit
 from ..box import nearest_image
 from ..contact import walton_tangential, walton_tangential_regular
 
-BLOCK = 1024            # contacts per block
+BLOCK = 1024            # lanes per block
 ROW = BLOCK + 8         # a row of a block, padded by one cache line: rows 8 KiB apart would all
                         # fall into the same cache sets and alias in the store buffer (2x slower)
 (C_DX, C_DY, C_DZ, C_DVX, C_DVY, C_DVZ, C_WX, C_WY, C_WZ,       # inputs of the step
- C_REACH, C_AM, C_TX, C_TY, C_TZ, C_TMAG, C_TSTAR, C_TFLAG,     # contact distance, history
- C_FX, C_FY, C_FZ, C_CX, C_CY, C_CZ, C_ALPHA, C_REG) = (k * ROW for k in range(25))
-ROWS = 25
+ C_REACH, C_SX, C_SZ,                                           # contact distance, periodic image shift
+ C_AM, C_TX, C_TY, C_TZ, C_TMAG, C_TSTAR, C_TFLAG,              # history
+ C_FX, C_FY, C_FZ, C_CX, C_CY, C_CZ, C_ALPHA, C_REG) = (k * ROW for k in range(27))
+ROWS = 27
 WIDTH = ROWS * ROW      # a block in the flat storage array
 _HISTORY = (C_TX, C_TY, C_TZ, C_TMAG, C_TSTAR, C_TFLAG)    # the order of a history record (kernels.TH)
 
 
-def allocate(n, cap, max_contacts_per_sphere):
-    """Contact storage for n spheres: (S, ci, cj, ck, slot, fslot)."""
-    blocks = (n * max_contacts_per_sphere) // BLOCK + 1
-    return (np.zeros(blocks * WIDTH), np.zeros(blocks * BLOCK, dtype=np.int32),
-            np.zeros(blocks * BLOCK, dtype=np.int32), np.zeros(blocks * BLOCK, dtype=np.int32),
-            np.full((n, cap), -1, dtype=np.int32), np.full(n, -1, dtype=np.int32))
+def allocate(n, max_lanes_per_sphere):
+    """Contact-list storage for n spheres: (S, ci, cj, ck, rowptr, fslot, cref)."""
+    lanes = n * max_lanes_per_sphere
+    blocks = lanes // BLOCK + 1
+    return (np.zeros(blocks * WIDTH), np.zeros(lanes, dtype=np.int32),
+            np.zeros(lanes, dtype=np.int32), np.zeros(lanes, dtype=np.int32),
+            np.zeros(n + 1, dtype=np.int32), np.full(n, -1, dtype=np.int32), np.zeros((n, 3)))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _base(q):
-    """Offset of contact q's lane in the flat storage (add a row offset C_*).  Flat
-    indexing: the same access through a 2D array ran 7x slower in the scatter."""
+    """Offset of lane q in the flat storage (add a row offset C_*).  Flat indexing:
+    the same access through a 2D array ran 7x slower in the scatter."""
     b = q // BLOCK
     return b * WIDTH + (q - b * BLOCK)
 
 
-@njit(cache=True, error_model="numpy")
-def _add(S, m, i, j, k, reach, ci, cj, ck, slot, fslot):
-    """Append a fresh contact (no history); returns the new count, or -1 when full."""
-    if m == ci.shape[0]:
-        return -1
-    e = _base(m)
-    ci[m] = i
-    cj[m] = j
-    ck[m] = k
-    if j >= 0:
-        slot[i, k] = m
-    else:
-        fslot[i] = m
+@njit(cache=True, error_model="numpy", inline="always")
+def _lane(S, q, i, j, k, reach, shift_x, shift_z, alpha_max, history, ci, cj, ck):
+    e = _base(q)
+    ci[q] = i
+    cj[q] = j
+    ck[q] = k
     S[e + C_REACH] = reach
-    S[e + C_AM] = 0.0
-    for f in _HISTORY:
-        S[e + f] = 0.0
-    return m + 1
+    S[e + C_SX] = shift_x
+    S[e + C_SZ] = shift_z
+    S[e + C_AM] = alpha_max
+    for f in range(len(_HISTORY)):
+        S[e + _HISTORY[f]] = history[f]
 
 
 @njit(cache=True, error_model="numpy")
-def _drop(S, m, q, ci, cj, ck, slot, fslot, amax, th, famax, fth):
-    """Remove contact q (its pair separated): zero its canonical history, move the
-    last contact into its place.  Returns the new count."""
-    i = ci[q]
-    j = cj[q]
-    if j >= 0:
-        k = ck[q]
-        slot[i, k] = -1
-        amax[i, k] = 0.0
-        for f in range(th.shape[2]):
-            th[i, k, f] = 0.0
-    else:
-        fslot[i] = -1
-        famax[i] = 0.0
-        for f in range(fth.shape[1]):
-            fth[i, f] = 0.0
-    last = m - 1
-    if q != last:
-        eq = _base(q)
-        el = _base(last)
-        for r in range(ROWS):
-            S[eq + r * ROW] = S[el + r * ROW]
-        ci[q] = ci[last]
-        cj[q] = cj[last]
-        ck[q] = ck[last]
-        if cj[q] >= 0:
-            slot[ci[q], ck[q]] = q
-        else:
-            fslot[ci[q]] = q
-    return last
-
-
-@njit(cache=True, error_model="numpy")
-def load(nb, nbn, amax, th, famax, fth, rad, d, S, ci, cj, ck, slot, fslot):
-    """Build the list from the canonical history (alpha_max > 0: in contact), in row
-    order.  Returns the number of contacts, or -1 when the storage is full."""
-    n = nbn.shape[0]
+def build(pos, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci, cj, ck, rowptr, fslot, cref):
+    """The list of the pairs closer than d + margin and the floor contacts closer
+    than d/2 + margin, with their canonical history; cref := pos.  Returns the
+    number of lanes, or -1 when the storage is full."""
+    n = pos.shape[0]
+    cap = ci.shape[0]
     m = 0
+    reach2 = (d + margin) * (d + margin)
+    for i in range(n):
+        rowptr[i] = m
+        xi = pos[i, 0]
+        yi = pos[i, 1]
+        zi = pos[i, 2]
+        for k in range(nbn[i]):
+            j = nb[i, k]
+            dx = xi - pos[j, 0]
+            dz = zi - pos[j, 2]
+            dy = yi - pos[j, 1]
+            # the image is fixed until the next build (positions are wrapped only at
+            # neighbour-list rebuilds, which rebuild this list too)
+            sx = nearest_image(dx, lx) - dx
+            sz = nearest_image(dz, lz) - dz
+            if (dx + sx) ** 2 + dy * dy + (dz + sz) ** 2 < reach2:
+                if m == cap:
+                    return -1
+                _lane(S, m, i, j, k, d, sx, sz, amax[i, k], th[i, k], ci, cj, ck)
+                m += 1
+        cref[i, 0] = xi
+        cref[i, 1] = yi
+        cref[i, 2] = zi
+    rowptr[n] = m
     for i in range(n):
         fslot[i] = -1
-        for k in range(slot.shape[1]):
-            slot[i, k] = -1
-    for i in range(n):
-        if famax[i] > 0.0:
-            m = _add(S, m, i, -1, 0, rad, ci, cj, ck, slot, fslot)
-            if m < 0:
+        if pos[i, 1] - yf < rad + margin:
+            if m == cap:
                 return -1
-            e = _base(m - 1)
-            S[e + C_AM] = famax[i]
-            for q in range(len(_HISTORY)):
-                S[e + _HISTORY[q]] = fth[i, q]
-        for k in range(nbn[i]):
-            if amax[i, k] > 0.0:
-                m = _add(S, m, i, nb[i, k], k, d, ci, cj, ck, slot, fslot)
-                if m < 0:
-                    return -1
-                e = _base(m - 1)
-                S[e + C_AM] = amax[i, k]
-                for q in range(len(_HISTORY)):
-                    S[e + _HISTORY[q]] = th[i, k, q]
+            _lane(S, m, i, -1, 0, rad, 0.0, 0.0, famax[i], fth[i], ci, cj, ck)
+            fslot[i] = m
+            m += 1
     return m
 
 
@@ -164,65 +147,48 @@ def store(S, m, ci, cj, ck, amax, th, famax, fth):
 
 
 @njit(cache=True, error_model="numpy")
-def _touching_changes(pos, nb, nbn, yf, d, rad, lx, lz, S, m, ci, cj, ck, slot, fslot, amax, th, famax, fth):
-    """Step 1: add the pairs (and floor contacts) that touch and are not listed, drop
-    the listed ones that no longer touch.  Returns the new count, or -1 when full."""
-    d2 = d * d
-    for i in range(pos.shape[0]):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
-        zi = pos[i, 2]
-        touching = yi - yf < rad
-        if touching != (fslot[i] >= 0):
-            if touching:
-                m = _add(S, m, i, -1, 0, rad, ci, cj, ck, slot, fslot)
-                if m < 0:
-                    return -1
-            else:
-                m = _drop(S, m, fslot[i], ci, cj, ck, slot, fslot, amax, th, famax, fth)
-        for k in range(nbn[i]):
-            j = nb[i, k]
-            dx = nearest_image(xi - pos[j, 0], lx)
-            dz = nearest_image(zi - pos[j, 2], lz)
-            dy = yi - pos[j, 1]
-            touching = dx * dx + dy * dy + dz * dz < d2
-            if touching != (slot[i, k] >= 0):
-                if touching:
-                    m = _add(S, m, i, j, k, d, ci, cj, ck, slot, fslot)
-                    if m < 0:
-                        return -1
-                else:
-                    m = _drop(S, m, slot[i, k], ci, cj, ck, slot, fslot, amax, th, famax, fth)
-    return m
+def valid(spread2, lowest_dy, yf_change, margin):
+    """Whether the list still holds every pair and floor contact that can touch.
+    spread2 bounds the squared change of any separation since the build (the
+    squared diagonal of the box of all displacements: a common translation moves
+    no pair closer), lowest_dy is the largest downward displacement of a sphere
+    (negative), yf_change how far the floor has risen."""
+    return spread2 < margin * margin and lowest_dy - yf_change > -margin
 
 
 @njit(cache=True, error_model="numpy")
-def _gather(S, m, ci, cj, pos, vel, omg, yf, lx, lz):
-    """Step 2: separation i - j (the floor: straight down to it), v_i - v_j, w_i + w_j."""
-    for q in range(m):
+def gather(S, mp, m, ci, cj, pos, vel, omg, yf):
+    """Step 1: separation i - j (the floor: straight down to it), v_i - v_j, w_i + w_j
+    of the mp pair lanes and the floor lanes after them."""
+    # the pairs block by block: rows at constant offsets from the block and a loop index
+    # from 0 made this loop 1.6x faster than indexing through _base
+    for b in range((mp + BLOCK - 1) // BLOCK):
+        B = S[b * WIDTH:(b + 1) * WIDTH]
+        q0 = b * BLOCK
+        for c in range(min(BLOCK, mp - q0)):
+            i = ci[q0 + c]
+            j = cj[q0 + c]
+            B[C_DX + c] = (pos[i, 0] - pos[j, 0]) + B[C_SX + c]
+            B[C_DY + c] = pos[i, 1] - pos[j, 1]
+            B[C_DZ + c] = (pos[i, 2] - pos[j, 2]) + B[C_SZ + c]
+            B[C_DVX + c] = vel[i, 0] - vel[j, 0]
+            B[C_DVY + c] = vel[i, 1] - vel[j, 1]
+            B[C_DVZ + c] = vel[i, 2] - vel[j, 2]
+            B[C_WX + c] = omg[i, 0] + omg[j, 0]
+            B[C_WY + c] = omg[i, 1] + omg[j, 1]
+            B[C_WZ + c] = omg[i, 2] + omg[j, 2]
+    for q in range(mp, m):  # the floor: infinite mass, at rest in the tangent plane, no spin
         e = _base(q)
         i = ci[q]
-        j = cj[q]
-        if j >= 0:
-            S[e + C_DX] = nearest_image(pos[i, 0] - pos[j, 0], lx)
-            S[e + C_DY] = pos[i, 1] - pos[j, 1]
-            S[e + C_DZ] = nearest_image(pos[i, 2] - pos[j, 2], lz)
-            S[e + C_DVX] = vel[i, 0] - vel[j, 0]
-            S[e + C_DVY] = vel[i, 1] - vel[j, 1]
-            S[e + C_DVZ] = vel[i, 2] - vel[j, 2]
-            S[e + C_WX] = omg[i, 0] + omg[j, 0]
-            S[e + C_WY] = omg[i, 1] + omg[j, 1]
-            S[e + C_WZ] = omg[i, 2] + omg[j, 2]
-        else:   # the floor: infinite mass, at rest in the tangent plane, no spin
-            S[e + C_DX] = 0.0
-            S[e + C_DY] = pos[i, 1] - yf
-            S[e + C_DZ] = 0.0
-            S[e + C_DVX] = vel[i, 0]
-            S[e + C_DVY] = vel[i, 1]
-            S[e + C_DVZ] = vel[i, 2]
-            S[e + C_WX] = omg[i, 0]
-            S[e + C_WY] = omg[i, 1]
-            S[e + C_WZ] = omg[i, 2]
+        S[e + C_DX] = 0.0
+        S[e + C_DY] = pos[i, 1] - yf
+        S[e + C_DZ] = 0.0
+        S[e + C_DVX] = vel[i, 0]
+        S[e + C_DVY] = vel[i, 1]
+        S[e + C_DVZ] = vel[i, 2]
+        S[e + C_WX] = omg[i, 0]
+        S[e + C_WY] = omg[i, 1]
+        S[e + C_WZ] = omg[i, 2]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -266,10 +232,11 @@ def _force_and_torque(B, c, fn, nx, ny, nz, tx, ty, tz, rad):
 
 
 @njit(cache=True, error_model="numpy")
-def _laws(B, mb, rad, k1, k2, k0, mu, slip_dt):
-    """Step 3 over the first mb lanes of one block, without a branch (vectorised).
-    Lanes outside the regular case of the tangential law keep their old history
-    and are marked (C_REG = 0) for `_laws_general`."""
+def _laws_block(B, mb, rad, k1, k2, k0, mu, slip_dt):
+    """Step 2 over the first mb lanes of one block, without a branch (vectorised).
+    A lane that does not touch (alpha <= 0) gets zero force and zero history.
+    Touching lanes outside the regular case of the tangential law keep their old
+    history and are marked (C_REG = 0) for `_laws_general`."""
     for c in range(mb):
         nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, c, rad, k1, k2, slip_dt)
         otx = B[C_TX + c]
@@ -280,21 +247,25 @@ def _laws(B, mb, rad, k1, k2, k0, mu, slip_dt):
         ofl = B[C_TFLAG + c]
         tx, ty, tz, tm, ts, fl, sl, reg = walton_tangential_regular(
             otx, oty, otz, otm, ots, ofl, fn, nx, ny, nz, sx, sy, sz, mu, k0)
-        B[C_TX + c] = tx if reg else otx
-        B[C_TY + c] = ty if reg else oty
-        B[C_TZ + c] = tz if reg else otz
-        B[C_TMAG + c] = tm if reg else otm
-        B[C_TSTAR + c] = ts if reg else ots
-        B[C_TFLAG + c] = fl if reg else ofl
-        B[C_REG + c] = 1.0 if reg else 0.0
-        B[C_AM + c] = am
+        touching = alpha > 0.0
+        tx = (tx if reg else otx) if touching else 0.0
+        ty = (ty if reg else oty) if touching else 0.0
+        tz = (tz if reg else otz) if touching else 0.0
+        B[C_TX + c] = tx
+        B[C_TY + c] = ty
+        B[C_TZ + c] = tz
+        B[C_TMAG + c] = (tm if reg else otm) if touching else 0.0
+        B[C_TSTAR + c] = (ts if reg else ots) if touching else 0.0
+        B[C_TFLAG + c] = (fl if reg else ofl) if touching else 0.0
+        B[C_REG + c] = 1.0 if reg or not touching else 0.0
+        B[C_AM + c] = am if touching else 0.0
         B[C_ALPHA + c] = alpha
         _force_and_torque(B, c, fn, nx, ny, nz, tx, ty, tz, rad)
 
 
 @njit(cache=True, error_model="numpy")
 def _laws_general(B, mb, rad, k1, k2, k0, mu, slip_dt):
-    """Step 3, second part: the general tangential law where the regular case did not apply."""
+    """Step 2, second part: the general tangential law where the regular case did not apply."""
     for c in range(mb):
         if B[C_REG + c] == 0.0:
             nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, c, rad, k1, k2, slip_dt)
@@ -311,59 +282,66 @@ def _laws_general(B, mb, rad, k1, k2, k0, mu, slip_dt):
 
 
 @njit(cache=True, error_model="numpy")
-def forces(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot, m,
-           yf, slip_dt, d, rad, k1, k2, k0, mu, lx, lz, seen):
-    """One force evaluation over the contact list (steps 1-4 of the module docstring):
-    adds contact forces to frc and torques to trq.  seen = [largest overlap, i, j]
-    is updated.  Returns the new number of contacts, or -1 when the storage is full."""
-    m = _touching_changes(pos, nb, nbn, yf, d, rad, lx, lz, S, m, ci, cj, ck, slot, fslot,
-                          amax, th, famax, fth)
-    if m < 0:
-        return -1
-    _gather(S, m, ci, cj, pos, vel, omg, yf, lx, lz)
+def laws(S, m, slip_dt, rad, k1, k2, k0, mu):
+    """Step 2 over all lanes."""
     for b in range((m + BLOCK - 1) // BLOCK):
         mb = min(BLOCK, m - b * BLOCK)
         block = S[b * WIDTH:(b + 1) * WIDTH]
-        _laws(block, mb, rad, k1, k2, k0, mu, slip_dt)
+        _laws_block(block, mb, rad, k1, k2, k0, mu, slip_dt)
         _laws_general(block, mb, rad, k1, k2, k0, mu, slip_dt)
-    # step 4 in row order: the floor (k = -1), then the row's partners.  Written out
-    # here: an inlined helper taking frc and trq counted references on every call
-    # and made this loop seven times slower.
-    worst = seen[0]
-    for i in range(pos.shape[0]):
-        for k in range(-1, nbn[i]):
-            if k < 0:
-                q = fslot[i]
-                j = -1
-            else:
-                q = slot[i, k]
-                j = nb[i, k]
-            if q < 0:
-                continue
-            e = _base(q)
-            fx = S[e + C_FX]
-            fy = S[e + C_FY]
-            fz = S[e + C_FZ]
-            cx = S[e + C_CX]
-            cy = S[e + C_CY]
-            cz = S[e + C_CZ]
+
+
+@njit(cache=True, error_model="numpy")
+def scatter(S, mp, m, ci, cj, frc, trq, worst):
+    """Step 3: add every lane's force and torque to its spheres, the pair lanes in
+    list order (the order of the neighbour rows), then the floor lanes; a lane that
+    does not touch adds exact zeros.  So the order of the sums is the order of the
+    rows, whatever lanes the list holds and however a run is split into calls.
+    Returns the lane with the largest overlap if that exceeds `worst`, else -1."""
+    q_worst = -1
+    for b in range((mp + BLOCK - 1) // BLOCK):
+        B = S[b * WIDTH:(b + 1) * WIDTH]
+        q0 = b * BLOCK
+        for c in range(min(BLOCK, mp - q0)):
+            i = ci[q0 + c]
+            j = cj[q0 + c]
+            fx = B[C_FX + c]
+            fy = B[C_FY + c]
+            fz = B[C_FZ + c]
+            cx = B[C_CX + c]
+            cy = B[C_CY + c]
+            cz = B[C_CZ + c]
             frc[i, 0] += fx
             frc[i, 1] += fy
             frc[i, 2] += fz
             trq[i, 0] -= cx
             trq[i, 1] -= cy
             trq[i, 2] -= cz
-            if j >= 0:
-                frc[j, 0] -= fx
-                frc[j, 1] -= fy
-                frc[j, 2] -= fz
-                trq[j, 0] -= cx
-                trq[j, 1] -= cy
-                trq[j, 2] -= cz
-            alpha = S[e + C_ALPHA]
-            if alpha > worst:
-                worst = alpha
-                seen[0] = alpha
-                seen[1] = i
-                seen[2] = j
-    return m
+            frc[j, 0] -= fx
+            frc[j, 1] -= fy
+            frc[j, 2] -= fz
+            trq[j, 0] -= cx
+            trq[j, 1] -= cy
+            trq[j, 2] -= cz
+            if B[C_ALPHA + c] > worst:
+                worst = B[C_ALPHA + c]
+                q_worst = q0 + c
+    for q in range(mp, m):
+        e = _base(q)
+        i = ci[q]
+        frc[i, 0] += S[e + C_FX]
+        frc[i, 1] += S[e + C_FY]
+        frc[i, 2] += S[e + C_FZ]
+        trq[i, 0] -= S[e + C_CX]
+        trq[i, 1] -= S[e + C_CY]
+        trq[i, 2] -= S[e + C_CZ]
+        if S[e + C_ALPHA] > worst:
+            worst = S[e + C_ALPHA]
+            q_worst = q
+    return q_worst
+
+
+@njit(cache=True, error_model="numpy")
+def overlap(S, q):
+    """The overlap alpha of lane q."""
+    return S[_base(q) + C_ALPHA]

@@ -52,12 +52,12 @@ T_MAG, T_STAR, T_FLAG = 3, 4, 5
 
 # indices into P
 P_D, P_R, P_M, P_INV_M, P_INV_I, P_K1, P_K2, P_K0, P_MU, P_G = range(10)
-P_LX, P_LZ, P_RC, P_REBUILD2, P_DT, P_AMP, P_OMEGA, P_TMOTION, P_OVERLAP_LIMIT = range(10, 19)
-NP = 19
+P_LX, P_LZ, P_RC, P_REBUILD2, P_DT, P_AMP, P_OMEGA, P_TMOTION, P_OVERLAP_LIMIT, P_MARGIN = range(10, 20)
+NP = 20
 
 # indices into D
-D_MAX_ALPHA, D_MAX_I, D_MAX_J, D_REBUILDS, D_ERROR, D_ERR_I, D_ERR_J, D_ERR_STEP = range(8)
-ND = 8
+D_MAX_ALPHA, D_MAX_I, D_MAX_J, D_REBUILDS, D_ERROR, D_ERR_I, D_ERR_J, D_ERR_STEP, D_LIST_BUILDS = range(9)
+ND = 9
 ERR_NONE, ERR_OVERLAP, ERR_OVERFLOW, ERR_CONTACTS = 0, 1, 2, 3
 
 
@@ -334,36 +334,118 @@ def initial_forces_frictionless(pos, frc, nb, nbn, amax, famax, yf, P, D):
 
 
 @njit(cache=True, error_model="numpy")
-def _forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot, m,
-                       yf, slip_dt, P, D):
-    """Contact forces and torques added to frc and trq (simcore.dem.contacts); returns
-    the new number of listed contacts, or -1 (and ERR_CONTACTS in D) when the list is full."""
-    m = C.forces(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot, m,
-                 yf, slip_dt, P[P_D], P[P_R], P[P_K1], P[P_K2], P[P_K0], P[P_MU], P[P_LX], P[P_LZ], D)
+def _build_contacts(pos, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, cref, yf, P, D):
+    """The contact list at the present positions; its length, or -1 (and ERR_CONTACTS in D) when full."""
+    m = C.build(pos, nb, nbn, amax, th, famax, fth, yf, P[P_R], P[P_D], P[P_MARGIN], P[P_LX], P[P_LZ],
+                S, ci, cj, ck, rowptr, fslot, cref)
+    D[D_LIST_BUILDS] += 1
     if m < 0:
         D[D_ERROR] = ERR_CONTACTS
     return m
 
 
 @njit(cache=True, error_model="numpy")
-def _load_contacts(nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot, P, D):
-    """The contact list from the history arrays; its length, or -1 (and ERR_CONTACTS in D) when full."""
-    m = C.load(nb, nbn, amax, th, famax, fth, P[P_R], P[P_D], S, ci, cj, ck, slot, fslot)
-    if m < 0:
-        D[D_ERROR] = ERR_CONTACTS
-    return m
+def _contact_forces(pos, vel, omg, frc, trq, S, ci, cj, rowptr, m, yf, slip_dt, P, D):
+    """Add the force and torque of every listed contact to frc and trq (steps 1-3 of
+    simcore.dem.contacts); the largest overlap seen goes into D."""
+    mp = rowptr[rowptr.shape[0] - 1]
+    C.gather(S, mp, m, ci, cj, pos, vel, omg, yf)
+    C.laws(S, m, slip_dt, P[P_R], P[P_K1], P[P_K2], P[P_K0], P[P_MU])
+    q = C.scatter(S, mp, m, ci, cj, frc, trq, D[D_MAX_ALPHA])
+    if q >= 0:
+        _overlap_seen(D, C.overlap(S, q), ci[q], cj[q])
 
 
 @njit(cache=True, error_model="numpy")
-def initial_forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot,
-                              yf, P, D):
+def _kick_drift(pos, vel, omg, frc, trq, ref, cref, P, close, open_next):
+    """Velocity Verlet around the force evaluation:
+      close:     the closing half kick of the step just evaluated;
+      open_next: the opening half kick and the drift of the next step, then frc
+                 reset to gravity and trq to 0 for its forces.
+    Returns (largest squared displacement since the neighbour-list build, squared
+    diagonal of the box of displacements since the contact-list build, the lowest
+    vertical one); zeros unless open_next."""
+    n = pos.shape[0]
+    dt = P[P_DT]
+    hdt = 0.5 * dt
+    inv_m = P[P_INV_M]
+    inv_i = P[P_INV_I]
+    weight = P[P_M] * P[P_G]
+    maxd2 = 0.0
+    lo_x = lo_y = lo_z = 0.0
+    hi_x = hi_y = hi_z = 0.0
+    for i in range(n):
+        # in locals: stores to one array would make the compiler reload the others
+        fx = frc[i, 0]
+        fy = frc[i, 1]
+        fz = frc[i, 2]
+        tx = trq[i, 0]
+        ty = trq[i, 1]
+        tz = trq[i, 2]
+        vx = vel[i, 0]
+        vy = vel[i, 1]
+        vz = vel[i, 2]
+        wx = omg[i, 0]
+        wy = omg[i, 1]
+        wz = omg[i, 2]
+        if close:
+            vx += hdt * fx * inv_m
+            vy += hdt * fy * inv_m
+            vz += hdt * fz * inv_m
+            wx += hdt * tx * inv_i
+            wy += hdt * ty * inv_i
+            wz += hdt * tz * inv_i
+        if open_next:
+            vx += hdt * fx * inv_m
+            vy += hdt * fy * inv_m
+            vz += hdt * fz * inv_m
+            wx += hdt * tx * inv_i
+            wy += hdt * ty * inv_i
+            wz += hdt * tz * inv_i
+            px = pos[i, 0] + dt * vx
+            py = pos[i, 1] + dt * vy
+            pz = pos[i, 2] + dt * vz
+            pos[i, 0] = px
+            pos[i, 1] = py
+            pos[i, 2] = pz
+            frc[i, 0] = 0.0
+            frc[i, 1] = -weight
+            frc[i, 2] = 0.0
+            trq[i, 0] = 0.0
+            trq[i, 1] = 0.0
+            trq[i, 2] = 0.0
+            ex = px - ref[i, 0]
+            ey = py - ref[i, 1]
+            ez = pz - ref[i, 2]
+            e2 = ex * ex + ey * ey + ez * ez
+            maxd2 = e2 if e2 > maxd2 else maxd2
+            ux = px - cref[i, 0]
+            uy = py - cref[i, 1]
+            uz = pz - cref[i, 2]
+            lo_x = ux if ux < lo_x else lo_x
+            hi_x = ux if ux > hi_x else hi_x
+            lo_y = uy if uy < lo_y else lo_y
+            hi_y = uy if uy > hi_y else hi_y
+            lo_z = uz if uz < lo_z else lo_z
+            hi_z = uz if uz > hi_z else hi_z
+        vel[i, 0] = vx
+        vel[i, 1] = vy
+        vel[i, 2] = vz
+        omg[i, 0] = wx
+        omg[i, 1] = wy
+        omg[i, 2] = wz
+    spread2 = (hi_x - lo_x) ** 2 + (hi_y - lo_y) ** 2 + (hi_z - lo_z) ** 2
+    return maxd2, spread2, lo_y
+
+
+@njit(cache=True, error_model="numpy")
+def initial_forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth,
+                              S, ci, cj, ck, rowptr, fslot, cref, yf, P, D):
     _set_gravity(frc, P[P_M] * P[P_G])
     trq[:, :] = 0.0
-    m = _load_contacts(nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot, P, D)
+    m = _build_contacts(pos, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, cref, yf, P, D)
     if m >= 0:
-        m = _forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot,
-                               m, yf, 0.0, P, D)
-    if m >= 0:
+        _contact_forces(pos, vel, omg, frc, trq, S, ci, cj, rowptr, m, yf, 0.0, P, D)
         C.store(S, m, ci, cj, ck, amax, th, famax, fth)
 
 
@@ -428,56 +510,28 @@ def advance_frictionless(pos, vel, frc, ref, nb, nbn, amax, famax, P, D, step0, 
 
 
 @njit(cache=True, error_model="numpy")
-def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot,
-                       P, D, step0, nsteps):
+def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, fth,
+                       S, ci, cj, ck, rowptr, fslot, cref, P, D, step0, nsteps):
     """As advance_frictionless, with rotation and Walton's tangential law.  The
-    contacts run from a contact list (simcore.dem.contacts) built from amax/th at
-    the start and after every rebuild, and written back before returning."""
-    n = pos.shape[0]
+    contacts run from a contact list (simcore.dem.contacts), built from amax/th
+    after the first drift, after every neighbour-list rebuild and whenever the
+    spheres have moved too far for it, and written back before returning."""
+    if nsteps <= 0:
+        return 0
     dt = P[P_DT]
-    hdt = 0.5 * dt
-    inv_m = P[P_INV_M]
-    inv_i = P[P_INV_I]
-    weight = P[P_M] * P[P_G]
     lim2 = P[P_REBUILD2]
     limit = P[P_OVERLAP_LIMIT]
-    m = _load_contacts(nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot, P, D)
-    if m < 0:
-        D[D_ERR_STEP] = step0
-        return 0
+    margin = P[P_MARGIN]
+    # the opening half kick and the drift of the first step
+    maxd2, spread2, lowest = _kick_drift(pos, vel, omg, frc, trq, ref, cref, P, False, True)
+    m = -1                  # no list yet
+    yf_built = 0.0
     for s in range(nsteps):
-        maxd2 = 0.0
-        for i in range(n):
-            if s > 0:
-                vel[i, 0] += hdt * frc[i, 0] * inv_m
-                vel[i, 1] += hdt * frc[i, 1] * inv_m
-                vel[i, 2] += hdt * frc[i, 2] * inv_m
-                omg[i, 0] += hdt * trq[i, 0] * inv_i
-                omg[i, 1] += hdt * trq[i, 1] * inv_i
-                omg[i, 2] += hdt * trq[i, 2] * inv_i
-            vel[i, 0] += hdt * frc[i, 0] * inv_m
-            vel[i, 1] += hdt * frc[i, 1] * inv_m
-            vel[i, 2] += hdt * frc[i, 2] * inv_m
-            omg[i, 0] += hdt * trq[i, 0] * inv_i
-            omg[i, 1] += hdt * trq[i, 1] * inv_i
-            omg[i, 2] += hdt * trq[i, 2] * inv_i
-            pos[i, 0] += dt * vel[i, 0]
-            pos[i, 1] += dt * vel[i, 1]
-            pos[i, 2] += dt * vel[i, 2]
-            frc[i, 0] = 0.0
-            frc[i, 1] = -weight
-            frc[i, 2] = 0.0
-            trq[i, 0] = 0.0
-            trq[i, 1] = 0.0
-            trq[i, 2] = 0.0
-            ex = pos[i, 0] - ref[i, 0]
-            ey = pos[i, 1] - ref[i, 1]
-            ez = pos[i, 2] - ref[i, 2]
-            e2 = ex * ex + ey * ey + ez * ez
-            if e2 > maxd2:
-                maxd2 = e2
+        t = (step0 + s + 1) * dt
+        yf = floor_height(t, P[P_AMP], P[P_OMEGA], P[P_TMOTION])
         if maxd2 > lim2:
-            C.store(S, m, ci, cj, ck, amax, th, famax, fth)
+            if m >= 0:
+                C.store(S, m, ci, cj, ck, amax, th, famax, fth)
             bad = rebuild(pos, ref, P[P_LX], P[P_LZ], P[P_RC], nb, nbn, amax, th, True)
             D[D_REBUILDS] += 1
             if bad >= 0:
@@ -485,17 +539,17 @@ def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, f
                 D[D_ERR_I] = bad
                 D[D_ERR_STEP] = step0 + s + 1
                 return s
-            m = _load_contacts(nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot, P, D)
+            m = -1
+        elif m >= 0 and not C.valid(spread2, lowest, yf - yf_built, margin):
+            C.store(S, m, ci, cj, ck, amax, th, famax, fth)
+            m = -1
+        if m < 0:
+            m = _build_contacts(pos, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, cref, yf, P, D)
             if m < 0:
                 D[D_ERR_STEP] = step0 + s + 1
                 return s
-        t = (step0 + s + 1) * dt
-        yf = floor_height(t, P[P_AMP], P[P_OMEGA], P[P_TMOTION])
-        m = _forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, slot, fslot,
-                               m, yf, dt, P, D)
-        if m < 0:
-            D[D_ERR_STEP] = step0 + s + 1
-            return s + 1
+            yf_built = yf
+        _contact_forces(pos, vel, omg, frc, trq, S, ci, cj, rowptr, m, yf, dt, P, D)
         if D[D_MAX_ALPHA] > limit:
             C.store(S, m, ci, cj, ck, amax, th, famax, fth)
             D[D_ERROR] = ERR_OVERLAP
@@ -503,15 +557,8 @@ def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, f
             D[D_ERR_J] = D[D_MAX_J]
             D[D_ERR_STEP] = step0 + s + 1
             return s + 1
+        maxd2, spread2, lowest = _kick_drift(pos, vel, omg, frc, trq, ref, cref, P, True, s < nsteps - 1)
     C.store(S, m, ci, cj, ck, amax, th, famax, fth)
-    if nsteps > 0:
-        for i in range(n):
-            vel[i, 0] += hdt * frc[i, 0] * inv_m
-            vel[i, 1] += hdt * frc[i, 1] * inv_m
-            vel[i, 2] += hdt * frc[i, 2] * inv_m
-            omg[i, 0] += hdt * trq[i, 0] * inv_i
-            omg[i, 1] += hdt * trq[i, 1] * inv_i
-            omg[i, 2] += hdt * trq[i, 2] * inv_i
     return nsteps
 
 

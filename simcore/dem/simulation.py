@@ -27,8 +27,10 @@ from .params import DEMParams, choose_dt, shortest_collision_time, stable_dt_bou
 
 NEIGHBOUR_CAPACITY = 32   # half-list entries per sphere; spheres within (1 + skin) d of one sphere
                           # number well under 32 unless the packing has broken down
-MAX_CONTACTS_PER_SPHERE = 8   # listed contacts per sphere on average: at most 6 pairs (12 neighbours,
-                              # each pair counted once) and the floor; more means overlapping spheres
+MAX_CONTACTS_PER_SPHERE = 8   # contact-list lanes per sphere on average: a settled bed lists 3.1 (2.8
+                              # touching); at most 6 pairs (12 neighbours, each pair counted once) and the
+                              # floor touch; more means spheres overlapping far beyond a packing
+CONTACT_MARGIN = 0.002    # in d: pairs listed for the laws when closer than (1 + margin) d (docs/MODELS.md, Cost)
 CONSECUTIVE_QUIET_CHECKS = 2
 
 
@@ -89,7 +91,7 @@ class DEMSimulation:
             self.th = np.zeros((n, NEIGHBOUR_CAPACITY, K.TH))
             self.fth = np.zeros((n, K.TH))
             # the kernels' working copy of the touching pairs (rebuilt from amax/th in every call)
-            self._contacts = C.allocate(n, NEIGHBOUR_CAPACITY, MAX_CONTACTS_PER_SPHERE)
+            self._contacts = C.allocate(n, MAX_CONTACTS_PER_SPHERE)
         else:   # mu = 0: no rotation, no tangential history, not even allocated
             self.omg = self.trq = self.th = self.fth = None
         P = np.zeros(K.NP)
@@ -109,6 +111,7 @@ class DEMSimulation:
         P[K.P_REBUILD2] = (0.5 * params.integrator.skin * d) ** 2
         P[K.P_DT] = self.dt
         P[K.P_OVERLAP_LIMIT] = params.integrator.overlap_limit * d
+        P[K.P_MARGIN] = CONTACT_MARGIN * d
         self.P = P
         self.D = np.zeros(K.ND)
         self.sim_time = 0.0
@@ -182,7 +185,7 @@ class DEMSimulation:
 
     def _raise_if_contacts_overflowed(self, where):
         if int(self.D[K.D_ERROR]) == K.ERR_CONTACTS:
-            raise DEMInstability(f"DEM unstable in {where}: more than {MAX_CONTACTS_PER_SPHERE} contacts per sphere "
+            raise DEMInstability(f"DEM unstable in {where}: more than {MAX_CONTACTS_PER_SPHERE} near pairs per sphere "
                                  "on average (spheres overlapping far beyond a packing)")
 
     def advance(self, step0, nsteps, where="stage"):
