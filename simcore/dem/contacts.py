@@ -52,16 +52,28 @@ ROW = BLOCK + 8         # a row of a block, padded by one cache line: rows 8 KiB
  C_FX, C_FY, C_FZ, C_CX, C_CY, C_CZ, C_ALPHA, C_REG) = (k * ROW for k in range(27))
 ROWS = 27
 WIDTH = ROWS * ROW      # a block in the flat storage array
-_HISTORY = (C_TX, C_TY, C_TZ, C_TMAG, C_TSTAR, C_TFLAG)    # the order of a history record (kernels.TH)
+_HISTORY = (C_TX, C_TY, C_TZ, C_TMAG, C_TSTAR, C_TFLAG)    # the order of a history record (kernels.TH);
+assert _HISTORY == tuple(C_TX + f * ROW for f in range(6))  # consecutive rows
+
+
+K_POS, K_VEL, K_OMG, K_REF = 0, 3, 6, 9     # columns of `kin`
+F_FRC, F_TRQ = 0, 3                         # columns of `ft`
 
 
 def allocate(n, max_lanes_per_sphere):
-    """Contact-list storage for n spheres: (S, ci, cj, ck, rowptr, fslot, cref)."""
+    """Contact-list storage for n spheres: (S, ci, cj, ck, rowptr, fslot, kin, ft).
+
+    kin (n, 12) and ft (n, 8) are the kernel's packed copies of the spheres'
+    state: position, velocity, spin and position at the last build of the list
+    (columns K_*), force and torque (F_*).  One sphere's record is one or two
+    cache lines instead of five arrays; the gather and scatter, which visit the
+    spheres of each pair in no particular order, ran 1.2x faster on them."""
     lanes = n * max_lanes_per_sphere
     blocks = lanes // BLOCK + 1
     return (np.zeros(blocks * WIDTH), np.zeros(lanes, dtype=np.int32),
             np.zeros(lanes, dtype=np.int32), np.zeros(lanes, dtype=np.int32),
-            np.zeros(n + 1, dtype=np.int32), np.full(n, -1, dtype=np.int32), np.zeros((n, 3)))
+            np.zeros(n + 1, dtype=np.int32), np.full(n, -1, dtype=np.int32),
+            np.zeros((n, 12)), np.zeros((n, 8)))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -73,7 +85,9 @@ def _base(q):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _lane(S, q, i, j, k, reach, shift_x, shift_z, alpha_max, history, ci, cj, ck):
+def _lane(S, q, i, j, k, reach, shift_x, shift_z, ci, cj, ck):
+    """Lane q for the pair (i, j = nb[i, k]) or the floor (j = -1); returns its offset
+    (the history rows are filled by the caller)."""
     e = _base(q)
     ci[q] = i
     cj[q] = j
@@ -81,30 +95,29 @@ def _lane(S, q, i, j, k, reach, shift_x, shift_z, alpha_max, history, ci, cj, ck
     S[e + C_REACH] = reach
     S[e + C_SX] = shift_x
     S[e + C_SZ] = shift_z
-    S[e + C_AM] = alpha_max
-    for f in range(len(_HISTORY)):
-        S[e + _HISTORY[f]] = history[f]
+    return e
 
 
 @njit(cache=True, error_model="numpy")
-def build(pos, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci, cj, ck, rowptr, fslot, cref):
+def build(kin, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci, cj, ck, rowptr, fslot):
     """The list of the pairs closer than d + margin and the floor contacts closer
-    than d/2 + margin, with their canonical history; cref := pos.  Returns the
-    number of lanes, or -1 when the storage is full."""
-    n = pos.shape[0]
+    than d/2 + margin, with their canonical history; the reference positions of
+    kin are set to the present ones.  Returns the number of lanes, or -1 when
+    the storage is full."""
+    n = kin.shape[0]
     cap = ci.shape[0]
     m = 0
     reach2 = (d + margin) * (d + margin)
     for i in range(n):
         rowptr[i] = m
-        xi = pos[i, 0]
-        yi = pos[i, 1]
-        zi = pos[i, 2]
+        xi = kin[i, K_POS]
+        yi = kin[i, K_POS + 1]
+        zi = kin[i, K_POS + 2]
         for k in range(nbn[i]):
             j = nb[i, k]
-            dx = xi - pos[j, 0]
-            dz = zi - pos[j, 2]
-            dy = yi - pos[j, 1]
+            dx = xi - kin[j, K_POS]
+            dy = yi - kin[j, K_POS + 1]
+            dz = zi - kin[j, K_POS + 2]
             # the image is fixed until the next build (positions are wrapped only at
             # neighbour-list rebuilds, which rebuild this list too)
             sx = nearest_image(dx, lx) - dx
@@ -112,18 +125,24 @@ def build(pos, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci,
             if (dx + sx) ** 2 + dy * dy + (dz + sz) ** 2 < reach2:
                 if m == cap:
                     return -1
-                _lane(S, m, i, j, k, d, sx, sz, amax[i, k], th[i, k], ci, cj, ck)
+                e = _lane(S, m, i, j, k, d, sx, sz, ci, cj, ck)
+                S[e + C_AM] = amax[i, k]
+                for f in range(len(_HISTORY)):
+                    S[e + C_TX + f * ROW] = th[i, k, f]
                 m += 1
-        cref[i, 0] = xi
-        cref[i, 1] = yi
-        cref[i, 2] = zi
+        kin[i, K_REF] = xi
+        kin[i, K_REF + 1] = yi
+        kin[i, K_REF + 2] = zi
     rowptr[n] = m
     for i in range(n):
         fslot[i] = -1
-        if pos[i, 1] - yf < rad + margin:
+        if kin[i, K_POS + 1] - yf < rad + margin:
             if m == cap:
                 return -1
-            _lane(S, m, i, -1, 0, rad, 0.0, 0.0, famax[i], fth[i], ci, cj, ck)
+            e = _lane(S, m, i, -1, 0, rad, 0.0, 0.0, ci, cj, ck)
+            S[e + C_AM] = famax[i]
+            for f in range(len(_HISTORY)):
+                S[e + C_TX + f * ROW] = fth[i, f]
             fslot[i] = m
             m += 1
     return m
@@ -139,11 +158,11 @@ def store(S, m, ci, cj, ck, amax, th, famax, fth):
             k = ck[q]
             amax[i, k] = S[e + C_AM]
             for f in range(len(_HISTORY)):
-                th[i, k, f] = S[e + _HISTORY[f]]
+                th[i, k, f] = S[e + C_TX + f * ROW]
         else:
             famax[i] = S[e + C_AM]
             for f in range(len(_HISTORY)):
-                fth[i, f] = S[e + _HISTORY[f]]
+                fth[i, f] = S[e + C_TX + f * ROW]
 
 
 @njit(cache=True, error_model="numpy")
@@ -157,7 +176,7 @@ def valid(spread2, lowest_dy, yf_change, margin):
 
 
 @njit(cache=True, error_model="numpy")
-def gather(S, mp, m, ci, cj, pos, vel, omg, yf):
+def gather(S, mp, m, ci, cj, kin, yf):
     """Step 1: separation i - j (the floor: straight down to it), v_i - v_j, w_i + w_j
     of the mp pair lanes and the floor lanes after them."""
     # the pairs block by block: rows at constant offsets from the block and a loop index
@@ -168,27 +187,27 @@ def gather(S, mp, m, ci, cj, pos, vel, omg, yf):
         for c in range(min(BLOCK, mp - q0)):
             i = ci[q0 + c]
             j = cj[q0 + c]
-            B[C_DX + c] = (pos[i, 0] - pos[j, 0]) + B[C_SX + c]
-            B[C_DY + c] = pos[i, 1] - pos[j, 1]
-            B[C_DZ + c] = (pos[i, 2] - pos[j, 2]) + B[C_SZ + c]
-            B[C_DVX + c] = vel[i, 0] - vel[j, 0]
-            B[C_DVY + c] = vel[i, 1] - vel[j, 1]
-            B[C_DVZ + c] = vel[i, 2] - vel[j, 2]
-            B[C_WX + c] = omg[i, 0] + omg[j, 0]
-            B[C_WY + c] = omg[i, 1] + omg[j, 1]
-            B[C_WZ + c] = omg[i, 2] + omg[j, 2]
+            B[C_DX + c] = (kin[i, 0] - kin[j, 0]) + B[C_SX + c]
+            B[C_DY + c] = kin[i, 1] - kin[j, 1]
+            B[C_DZ + c] = (kin[i, 2] - kin[j, 2]) + B[C_SZ + c]
+            B[C_DVX + c] = kin[i, 3] - kin[j, 3]
+            B[C_DVY + c] = kin[i, 4] - kin[j, 4]
+            B[C_DVZ + c] = kin[i, 5] - kin[j, 5]
+            B[C_WX + c] = kin[i, 6] + kin[j, 6]
+            B[C_WY + c] = kin[i, 7] + kin[j, 7]
+            B[C_WZ + c] = kin[i, 8] + kin[j, 8]
     for q in range(mp, m):  # the floor: infinite mass, at rest in the tangent plane, no spin
         e = _base(q)
         i = ci[q]
         S[e + C_DX] = 0.0
-        S[e + C_DY] = pos[i, 1] - yf
+        S[e + C_DY] = kin[i, 1] - yf
         S[e + C_DZ] = 0.0
-        S[e + C_DVX] = vel[i, 0]
-        S[e + C_DVY] = vel[i, 1]
-        S[e + C_DVZ] = vel[i, 2]
-        S[e + C_WX] = omg[i, 0]
-        S[e + C_WY] = omg[i, 1]
-        S[e + C_WZ] = omg[i, 2]
+        S[e + C_DVX] = kin[i, 3]
+        S[e + C_DVY] = kin[i, 4]
+        S[e + C_DVZ] = kin[i, 5]
+        S[e + C_WX] = kin[i, 6]
+        S[e + C_WY] = kin[i, 7]
+        S[e + C_WZ] = kin[i, 8]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -292,8 +311,8 @@ def laws(S, m, slip_dt, rad, k1, k2, k0, mu):
 
 
 @njit(cache=True, error_model="numpy")
-def scatter(S, mp, m, ci, cj, frc, trq, worst):
-    """Step 3: add every lane's force and torque to its spheres, the pair lanes in
+def scatter(S, mp, m, ci, cj, ft, worst):
+    """Step 3: add every lane's force and torque to its spheres (ft), the pair lanes in
     list order (the order of the neighbour rows), then the floor lanes; a lane that
     does not touch adds exact zeros.  So the order of the sums is the order of the
     rows, whatever lanes the list holds and however a run is split into calls.
@@ -311,30 +330,30 @@ def scatter(S, mp, m, ci, cj, frc, trq, worst):
             cx = B[C_CX + c]
             cy = B[C_CY + c]
             cz = B[C_CZ + c]
-            frc[i, 0] += fx
-            frc[i, 1] += fy
-            frc[i, 2] += fz
-            trq[i, 0] -= cx
-            trq[i, 1] -= cy
-            trq[i, 2] -= cz
-            frc[j, 0] -= fx
-            frc[j, 1] -= fy
-            frc[j, 2] -= fz
-            trq[j, 0] -= cx
-            trq[j, 1] -= cy
-            trq[j, 2] -= cz
+            ft[i, 0] += fx
+            ft[i, 1] += fy
+            ft[i, 2] += fz
+            ft[i, 3] -= cx
+            ft[i, 4] -= cy
+            ft[i, 5] -= cz
+            ft[j, 0] -= fx
+            ft[j, 1] -= fy
+            ft[j, 2] -= fz
+            ft[j, 3] -= cx
+            ft[j, 4] -= cy
+            ft[j, 5] -= cz
             if B[C_ALPHA + c] > worst:
                 worst = B[C_ALPHA + c]
                 q_worst = q0 + c
     for q in range(mp, m):
         e = _base(q)
         i = ci[q]
-        frc[i, 0] += S[e + C_FX]
-        frc[i, 1] += S[e + C_FY]
-        frc[i, 2] += S[e + C_FZ]
-        trq[i, 0] -= S[e + C_CX]
-        trq[i, 1] -= S[e + C_CY]
-        trq[i, 2] -= S[e + C_CZ]
+        ft[i, 0] += S[e + C_FX]
+        ft[i, 1] += S[e + C_FY]
+        ft[i, 2] += S[e + C_FZ]
+        ft[i, 3] -= S[e + C_CX]
+        ft[i, 4] -= S[e + C_CY]
+        ft[i, 5] -= S[e + C_CZ]
         if S[e + C_ALPHA] > worst:
             worst = S[e + C_ALPHA]
             q_worst = q

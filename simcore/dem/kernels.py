@@ -334,10 +334,33 @@ def initial_forces_frictionless(pos, frc, nb, nbn, amax, famax, yf, P, D):
 
 
 @njit(cache=True, error_model="numpy")
-def _build_contacts(pos, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, cref, yf, P, D):
+def _pack(pos, vel, omg, frc, trq, kin, ft):
+    """The spheres' state into the kernel's packed copies (simcore.dem.contacts.allocate)."""
+    for i in range(pos.shape[0]):
+        for a in range(3):
+            kin[i, C.K_POS + a] = pos[i, a]
+            kin[i, C.K_VEL + a] = vel[i, a]
+            kin[i, C.K_OMG + a] = omg[i, a]
+            ft[i, C.F_FRC + a] = frc[i, a]
+            ft[i, C.F_TRQ + a] = trq[i, a]
+
+
+@njit(cache=True, error_model="numpy")
+def _unpack(kin, ft, pos, vel, omg, frc, trq):
+    for i in range(pos.shape[0]):
+        for a in range(3):
+            pos[i, a] = kin[i, C.K_POS + a]
+            vel[i, a] = kin[i, C.K_VEL + a]
+            omg[i, a] = kin[i, C.K_OMG + a]
+            frc[i, a] = ft[i, C.F_FRC + a]
+            trq[i, a] = ft[i, C.F_TRQ + a]
+
+
+@njit(cache=True, error_model="numpy")
+def _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, yf, P, D):
     """The contact list at the present positions; its length, or -1 (and ERR_CONTACTS in D) when full."""
-    m = C.build(pos, nb, nbn, amax, th, famax, fth, yf, P[P_R], P[P_D], P[P_MARGIN], P[P_LX], P[P_LZ],
-                S, ci, cj, ck, rowptr, fslot, cref)
+    m = C.build(kin, nb, nbn, amax, th, famax, fth, yf, P[P_R], P[P_D], P[P_MARGIN], P[P_LX], P[P_LZ],
+                S, ci, cj, ck, rowptr, fslot)
     D[D_LIST_BUILDS] += 1
     if m < 0:
         D[D_ERROR] = ERR_CONTACTS
@@ -345,27 +368,27 @@ def _build_contacts(pos, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, f
 
 
 @njit(cache=True, error_model="numpy")
-def _contact_forces(pos, vel, omg, frc, trq, S, ci, cj, rowptr, m, yf, slip_dt, P, D):
-    """Add the force and torque of every listed contact to frc and trq (steps 1-3 of
+def _contact_forces(kin, ft, S, ci, cj, rowptr, m, yf, slip_dt, P, D):
+    """Add the force and torque of every listed contact to ft (steps 1-3 of
     simcore.dem.contacts); the largest overlap seen goes into D."""
     mp = rowptr[rowptr.shape[0] - 1]
-    C.gather(S, mp, m, ci, cj, pos, vel, omg, yf)
+    C.gather(S, mp, m, ci, cj, kin, yf)
     C.laws(S, m, slip_dt, P[P_R], P[P_K1], P[P_K2], P[P_K0], P[P_MU])
-    q = C.scatter(S, mp, m, ci, cj, frc, trq, D[D_MAX_ALPHA])
+    q = C.scatter(S, mp, m, ci, cj, ft, D[D_MAX_ALPHA])
     if q >= 0:
         _overlap_seen(D, C.overlap(S, q), ci[q], cj[q])
 
 
 @njit(cache=True, error_model="numpy")
-def _kick_drift(pos, vel, omg, frc, trq, ref, cref, P, close, open_next):
-    """Velocity Verlet around the force evaluation:
+def _kick_drift(kin, ft, ref, P, close, open_next):
+    """Velocity Verlet around the force evaluation, on the packed state:
       close:     the closing half kick of the step just evaluated;
-      open_next: the opening half kick and the drift of the next step, then frc
-                 reset to gravity and trq to 0 for its forces.
+      open_next: the opening half kick and the drift of the next step, then the
+                 force reset to gravity and the torque to 0 for its evaluation.
     Returns (largest squared displacement since the neighbour-list build, squared
     diagonal of the box of displacements since the contact-list build, the lowest
     vertical one); zeros unless open_next."""
-    n = pos.shape[0]
+    n = kin.shape[0]
     dt = P[P_DT]
     hdt = 0.5 * dt
     inv_m = P[P_INV_M]
@@ -376,18 +399,18 @@ def _kick_drift(pos, vel, omg, frc, trq, ref, cref, P, close, open_next):
     hi_x = hi_y = hi_z = 0.0
     for i in range(n):
         # in locals: stores to one array would make the compiler reload the others
-        fx = frc[i, 0]
-        fy = frc[i, 1]
-        fz = frc[i, 2]
-        tx = trq[i, 0]
-        ty = trq[i, 1]
-        tz = trq[i, 2]
-        vx = vel[i, 0]
-        vy = vel[i, 1]
-        vz = vel[i, 2]
-        wx = omg[i, 0]
-        wy = omg[i, 1]
-        wz = omg[i, 2]
+        fx = ft[i, C.F_FRC]
+        fy = ft[i, C.F_FRC + 1]
+        fz = ft[i, C.F_FRC + 2]
+        tx = ft[i, C.F_TRQ]
+        ty = ft[i, C.F_TRQ + 1]
+        tz = ft[i, C.F_TRQ + 2]
+        vx = kin[i, C.K_VEL]
+        vy = kin[i, C.K_VEL + 1]
+        vz = kin[i, C.K_VEL + 2]
+        wx = kin[i, C.K_OMG]
+        wy = kin[i, C.K_OMG + 1]
+        wz = kin[i, C.K_OMG + 2]
         if close:
             vx += hdt * fx * inv_m
             vy += hdt * fy * inv_m
@@ -402,51 +425,53 @@ def _kick_drift(pos, vel, omg, frc, trq, ref, cref, P, close, open_next):
             wx += hdt * tx * inv_i
             wy += hdt * ty * inv_i
             wz += hdt * tz * inv_i
-            px = pos[i, 0] + dt * vx
-            py = pos[i, 1] + dt * vy
-            pz = pos[i, 2] + dt * vz
-            pos[i, 0] = px
-            pos[i, 1] = py
-            pos[i, 2] = pz
-            frc[i, 0] = 0.0
-            frc[i, 1] = -weight
-            frc[i, 2] = 0.0
-            trq[i, 0] = 0.0
-            trq[i, 1] = 0.0
-            trq[i, 2] = 0.0
+            px = kin[i, C.K_POS] + dt * vx
+            py = kin[i, C.K_POS + 1] + dt * vy
+            pz = kin[i, C.K_POS + 2] + dt * vz
+            kin[i, C.K_POS] = px
+            kin[i, C.K_POS + 1] = py
+            kin[i, C.K_POS + 2] = pz
+            ft[i, C.F_FRC] = 0.0
+            ft[i, C.F_FRC + 1] = -weight
+            ft[i, C.F_FRC + 2] = 0.0
+            ft[i, C.F_TRQ] = 0.0
+            ft[i, C.F_TRQ + 1] = 0.0
+            ft[i, C.F_TRQ + 2] = 0.0
             ex = px - ref[i, 0]
             ey = py - ref[i, 1]
             ez = pz - ref[i, 2]
             e2 = ex * ex + ey * ey + ez * ez
             maxd2 = e2 if e2 > maxd2 else maxd2
-            ux = px - cref[i, 0]
-            uy = py - cref[i, 1]
-            uz = pz - cref[i, 2]
+            ux = px - kin[i, C.K_REF]
+            uy = py - kin[i, C.K_REF + 1]
+            uz = pz - kin[i, C.K_REF + 2]
             lo_x = ux if ux < lo_x else lo_x
             hi_x = ux if ux > hi_x else hi_x
             lo_y = uy if uy < lo_y else lo_y
             hi_y = uy if uy > hi_y else hi_y
             lo_z = uz if uz < lo_z else lo_z
             hi_z = uz if uz > hi_z else hi_z
-        vel[i, 0] = vx
-        vel[i, 1] = vy
-        vel[i, 2] = vz
-        omg[i, 0] = wx
-        omg[i, 1] = wy
-        omg[i, 2] = wz
+        kin[i, C.K_VEL] = vx
+        kin[i, C.K_VEL + 1] = vy
+        kin[i, C.K_VEL + 2] = vz
+        kin[i, C.K_OMG] = wx
+        kin[i, C.K_OMG + 1] = wy
+        kin[i, C.K_OMG + 2] = wz
     spread2 = (hi_x - lo_x) ** 2 + (hi_y - lo_y) ** 2 + (hi_z - lo_z) ** 2
     return maxd2, spread2, lo_y
 
 
 @njit(cache=True, error_model="numpy")
 def initial_forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth,
-                              S, ci, cj, ck, rowptr, fslot, cref, yf, P, D):
+                              S, ci, cj, ck, rowptr, fslot, kin, ft, yf, P, D):
     _set_gravity(frc, P[P_M] * P[P_G])
     trq[:, :] = 0.0
-    m = _build_contacts(pos, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, cref, yf, P, D)
+    _pack(pos, vel, omg, frc, trq, kin, ft)
+    m = _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, yf, P, D)
     if m >= 0:
-        _contact_forces(pos, vel, omg, frc, trq, S, ci, cj, rowptr, m, yf, 0.0, P, D)
+        _contact_forces(kin, ft, S, ci, cj, rowptr, m, yf, 0.0, P, D)
         C.store(S, m, ci, cj, ck, amax, th, famax, fth)
+        _unpack(kin, ft, pos, vel, omg, frc, trq)
 
 
 @njit(cache=True, error_model="numpy")
@@ -511,19 +536,31 @@ def advance_frictionless(pos, vel, frc, ref, nb, nbn, amax, famax, P, D, step0, 
 
 @njit(cache=True, error_model="numpy")
 def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, fth,
-                       S, ci, cj, ck, rowptr, fslot, cref, P, D, step0, nsteps):
+                       S, ci, cj, ck, rowptr, fslot, kin, ft, P, D, step0, nsteps):
     """As advance_frictionless, with rotation and Walton's tangential law.  The
     contacts run from a contact list (simcore.dem.contacts), built from amax/th
     after the first drift, after every neighbour-list rebuild and whenever the
-    spheres have moved too far for it, and written back before returning."""
+    spheres have moved too far for it, and written back before returning; the
+    spheres' state runs packed in kin and ft, copied back before returning."""
     if nsteps <= 0:
         return 0
+    _pack(pos, vel, omg, frc, trq, kin, ft)
+    done = _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, kin, ft,
+                           P, D, step0, nsteps)
+    _unpack(kin, ft, pos, vel, omg, frc, trq)
+    return done
+
+
+@njit(cache=True, error_model="numpy")
+def _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, kin, ft,
+                    P, D, step0, nsteps):
     dt = P[P_DT]
     lim2 = P[P_REBUILD2]
     limit = P[P_OVERLAP_LIMIT]
     margin = P[P_MARGIN]
+    pos = kin[:, C.K_POS:C.K_POS + 3]       # a view: the neighbour-list rebuild wraps it in place
     # the opening half kick and the drift of the first step
-    maxd2, spread2, lowest = _kick_drift(pos, vel, omg, frc, trq, ref, cref, P, False, True)
+    maxd2, spread2, lowest = _kick_drift(kin, ft, ref, P, False, True)
     m = -1                  # no list yet
     yf_built = 0.0
     for s in range(nsteps):
@@ -544,12 +581,12 @@ def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, f
             C.store(S, m, ci, cj, ck, amax, th, famax, fth)
             m = -1
         if m < 0:
-            m = _build_contacts(pos, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, cref, yf, P, D)
+            m = _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, yf, P, D)
             if m < 0:
                 D[D_ERR_STEP] = step0 + s + 1
                 return s
             yf_built = yf
-        _contact_forces(pos, vel, omg, frc, trq, S, ci, cj, rowptr, m, yf, dt, P, D)
+        _contact_forces(kin, ft, S, ci, cj, rowptr, m, yf, dt, P, D)
         if D[D_MAX_ALPHA] > limit:
             C.store(S, m, ci, cj, ck, amax, th, famax, fth)
             D[D_ERROR] = ERR_OVERLAP
@@ -557,7 +594,7 @@ def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, f
             D[D_ERR_J] = D[D_MAX_J]
             D[D_ERR_STEP] = step0 + s + 1
             return s + 1
-        maxd2, spread2, lowest = _kick_drift(pos, vel, omg, frc, trq, ref, cref, P, True, s < nsteps - 1)
+        maxd2, spread2, lowest = _kick_drift(kin, ft, ref, P, True, s < nsteps - 1)
     C.store(S, m, ci, cj, ck, amax, th, famax, fth)
     return nsteps
 
