@@ -18,10 +18,10 @@ canonical history holds for a pair that does not touch.
 
 The list is a cache of the canonical history, which stays where the rest of the
 code expects it (amax, th per neighbour-list entry; famax, fth per sphere for the
-floor): `build` takes it from there, `store` writes it back.  Layout: the pair
-lanes row by row in neighbour-list order (row i is rowptr[i] to rowptr[i + 1],
-rowptr[n] pair lanes in all), then the floor lanes (fslot[i] is sphere i's, -1
-if none).  A step
+floor): `build` takes it from there, `store` writes it back.  Layout: the mp
+pair lanes row by row in neighbour-list order, then the floor lanes, m lanes in
+all; lane q is sphere ci[q] with partner cj[q] = nb[ci[q], ck[q]] (unsigned
+indices: the compiler then drops its negative-index fix-ups).  A step
   1. gathers separation, relative velocity and summed spin of every lane
      (`gather`; the periodic image of a pair is fixed at the build),
   2. evaluates geometry, the Walton-Braun normal law and the regular case of
@@ -61,7 +61,7 @@ F_FRC, F_TRQ = 0, 3                         # columns of `ft`
 
 
 def allocate(n, max_lanes_per_sphere):
-    """Contact-list storage for n spheres: (S, ci, cj, ck, rowptr, fslot, kin, ft).
+    """Contact-list storage for n spheres: (S, ci, cj, ck, kin, ft).
 
     kin (n, 12) and ft (n, 8) are the kernel's packed copies of the spheres'
     state: position, velocity, spin and position at the last build of the list
@@ -70,9 +70,8 @@ def allocate(n, max_lanes_per_sphere):
     spheres of each pair in no particular order, ran 1.2x faster on them."""
     lanes = n * max_lanes_per_sphere
     blocks = lanes // BLOCK + 1
-    return (np.zeros(blocks * WIDTH), np.zeros(lanes, dtype=np.int32),
-            np.zeros(lanes, dtype=np.int32), np.zeros(lanes, dtype=np.int32),
-            np.zeros(n + 1, dtype=np.int32), np.full(n, -1, dtype=np.int32),
+    return (np.zeros(blocks * WIDTH), np.zeros(lanes, dtype=np.uint32),
+            np.zeros(lanes, dtype=np.uint32), np.zeros(lanes, dtype=np.int32),
             np.zeros((n, 12)), np.zeros((n, 8)))
 
 
@@ -86,8 +85,8 @@ def _base(q):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _lane(S, q, i, j, k, reach, shift_x, shift_z, ci, cj, ck):
-    """Lane q for the pair (i, j = nb[i, k]) or the floor (j = -1); returns its offset
-    (the history rows are filled by the caller)."""
+    """Lane q for the pair (i, j = nb[i, k]) or the floor; returns its offset (the
+    history rows are filled by the caller)."""
     e = _base(q)
     ci[q] = i
     cj[q] = j
@@ -99,17 +98,16 @@ def _lane(S, q, i, j, k, reach, shift_x, shift_z, ci, cj, ck):
 
 
 @njit(cache=True, error_model="numpy")
-def build(kin, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci, cj, ck, rowptr, fslot):
+def build(kin, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci, cj, ck):
     """The list of the pairs closer than d + margin and the floor contacts closer
     than d/2 + margin, with their canonical history; the reference positions of
-    kin are set to the present ones.  Returns the number of lanes, or -1 when
-    the storage is full."""
+    kin are set to the present ones.  Returns the numbers of lanes and of pair
+    lanes (m, mp), or (-1, 0) when the storage is full."""
     n = kin.shape[0]
     cap = ci.shape[0]
     m = 0
     reach2 = (d + margin) * (d + margin)
     for i in range(n):
-        rowptr[i] = m
         xi = kin[i, K_POS]
         yi = kin[i, K_POS + 1]
         zi = kin[i, K_POS + 2]
@@ -124,7 +122,7 @@ def build(kin, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci,
             sz = nearest_image(dz, lz) - dz
             if (dx + sx) ** 2 + dy * dy + (dz + sz) ** 2 < reach2:
                 if m == cap:
-                    return -1
+                    return -1, 0
                 e = _lane(S, m, i, j, k, d, sx, sz, ci, cj, ck)
                 S[e + C_AM] = amax[i, k]
                 for f in range(len(_HISTORY)):
@@ -133,28 +131,26 @@ def build(kin, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci,
         kin[i, K_REF] = xi
         kin[i, K_REF + 1] = yi
         kin[i, K_REF + 2] = zi
-    rowptr[n] = m
+    mp = m
     for i in range(n):
-        fslot[i] = -1
         if kin[i, K_POS + 1] - yf < rad + margin:
             if m == cap:
-                return -1
-            e = _lane(S, m, i, -1, 0, rad, 0.0, 0.0, ci, cj, ck)
+                return -1, 0
+            e = _lane(S, m, i, i, 0, rad, 0.0, 0.0, ci, cj, ck)     # the floor: no partner
             S[e + C_AM] = famax[i]
             for f in range(len(_HISTORY)):
                 S[e + C_TX + f * ROW] = fth[i, f]
-            fslot[i] = m
             m += 1
-    return m
+    return m, mp
 
 
 @njit(cache=True, error_model="numpy")
-def store(S, m, ci, cj, ck, amax, th, famax, fth):
+def store(S, mp, m, ci, ck, amax, th, famax, fth):
     """Write the history of the listed contacts back to the canonical arrays."""
     for q in range(m):
         e = _base(q)
         i = ci[q]
-        if cj[q] >= 0:
+        if q < mp:
             k = ck[q]
             amax[i, k] = S[e + C_AM]
             for f in range(len(_HISTORY)):

@@ -357,26 +357,26 @@ def _unpack(kin, ft, pos, vel, omg, frc, trq):
 
 
 @njit(cache=True, error_model="numpy")
-def _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, yf, P, D):
-    """The contact list at the present positions; its length, or -1 (and ERR_CONTACTS in D) when full."""
-    m = C.build(kin, nb, nbn, amax, th, famax, fth, yf, P[P_R], P[P_D], P[P_MARGIN], P[P_LX], P[P_LZ],
-                S, ci, cj, ck, rowptr, fslot)
+def _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, yf, P, D):
+    """The contact list at the present positions: its lanes and pair lanes (m, mp),
+    or m = -1 (and ERR_CONTACTS in D) when full."""
+    m, mp = C.build(kin, nb, nbn, amax, th, famax, fth, yf, P[P_R], P[P_D], P[P_MARGIN], P[P_LX], P[P_LZ],
+                    S, ci, cj, ck)
     D[D_LIST_BUILDS] += 1
     if m < 0:
         D[D_ERROR] = ERR_CONTACTS
-    return m
+    return m, mp
 
 
 @njit(cache=True, error_model="numpy")
-def _contact_forces(kin, ft, S, ci, cj, rowptr, m, yf, slip_dt, P, D):
+def _contact_forces(kin, ft, S, ci, cj, mp, m, yf, slip_dt, P, D):
     """Add the force and torque of every listed contact to ft (steps 1-3 of
     simcore.dem.contacts); the largest overlap seen goes into D."""
-    mp = rowptr[rowptr.shape[0] - 1]
     C.gather(S, mp, m, ci, cj, kin, yf)
     C.laws(S, m, slip_dt, P[P_R], P[P_K1], P[P_K2], P[P_K0], P[P_MU])
     q = C.scatter(S, mp, m, ci, cj, ft, D[D_MAX_ALPHA])
     if q >= 0:
-        _overlap_seen(D, C.overlap(S, q), ci[q], cj[q])
+        _overlap_seen(D, C.overlap(S, q), ci[q], cj[q] if q < mp else -1)
 
 
 @njit(cache=True, error_model="numpy")
@@ -463,14 +463,14 @@ def _kick_drift(kin, ft, ref, P, close, open_next):
 
 @njit(cache=True, error_model="numpy")
 def initial_forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth,
-                              S, ci, cj, ck, rowptr, fslot, kin, ft, yf, P, D):
+                              S, ci, cj, ck, kin, ft, yf, P, D):
     _set_gravity(frc, P[P_M] * P[P_G])
     trq[:, :] = 0.0
     _pack(pos, vel, omg, frc, trq, kin, ft)
-    m = _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, yf, P, D)
+    m, mp = _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, yf, P, D)
     if m >= 0:
-        _contact_forces(kin, ft, S, ci, cj, rowptr, m, yf, 0.0, P, D)
-        C.store(S, m, ci, cj, ck, amax, th, famax, fth)
+        _contact_forces(kin, ft, S, ci, cj, mp, m, yf, 0.0, P, D)
+        C.store(S, mp, m, ci, ck, amax, th, famax, fth)
         _unpack(kin, ft, pos, vel, omg, frc, trq)
 
 
@@ -536,7 +536,7 @@ def advance_frictionless(pos, vel, frc, ref, nb, nbn, amax, famax, P, D, step0, 
 
 @njit(cache=True, error_model="numpy")
 def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, fth,
-                       S, ci, cj, ck, rowptr, fslot, kin, ft, P, D, step0, nsteps):
+                       S, ci, cj, ck, kin, ft, P, D, step0, nsteps):
     """As advance_frictionless, with rotation and Walton's tangential law.  The
     contacts run from a contact list (simcore.dem.contacts), built from amax/th
     after the first drift, after every neighbour-list rebuild and whenever the
@@ -545,14 +545,14 @@ def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, f
     if nsteps <= 0:
         return 0
     _pack(pos, vel, omg, frc, trq, kin, ft)
-    done = _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, kin, ft,
+    done = _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, kin, ft,
                            P, D, step0, nsteps)
     _unpack(kin, ft, pos, vel, omg, frc, trq)
     return done
 
 
 @njit(cache=True, error_model="numpy")
-def _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, kin, ft,
+def _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, kin, ft,
                     P, D, step0, nsteps):
     dt = P[P_DT]
     lim2 = P[P_REBUILD2]
@@ -561,14 +561,14 @@ def _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, f
     pos = kin[:, C.K_POS:C.K_POS + 3]       # a view: the neighbour-list rebuild wraps it in place
     # the opening half kick and the drift of the first step
     maxd2, spread2, lowest = _kick_drift(kin, ft, ref, P, False, True)
-    m = -1                  # no list yet
+    m = mp = -1             # no list yet
     yf_built = 0.0
     for s in range(nsteps):
         t = (step0 + s + 1) * dt
         yf = floor_height(t, P[P_AMP], P[P_OMEGA], P[P_TMOTION])
         if maxd2 > lim2:
             if m >= 0:
-                C.store(S, m, ci, cj, ck, amax, th, famax, fth)
+                C.store(S, mp, m, ci, ck, amax, th, famax, fth)
             bad = rebuild(pos, ref, P[P_LX], P[P_LZ], P[P_RC], nb, nbn, amax, th, True)
             D[D_REBUILDS] += 1
             if bad >= 0:
@@ -578,24 +578,24 @@ def _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, f
                 return s
             m = -1
         elif m >= 0 and not C.valid(spread2, lowest, yf - yf_built, margin):
-            C.store(S, m, ci, cj, ck, amax, th, famax, fth)
+            C.store(S, mp, m, ci, ck, amax, th, famax, fth)
             m = -1
         if m < 0:
-            m = _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, rowptr, fslot, yf, P, D)
+            m, mp = _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, yf, P, D)
             if m < 0:
                 D[D_ERR_STEP] = step0 + s + 1
                 return s
             yf_built = yf
-        _contact_forces(kin, ft, S, ci, cj, rowptr, m, yf, dt, P, D)
+        _contact_forces(kin, ft, S, ci, cj, mp, m, yf, dt, P, D)
         if D[D_MAX_ALPHA] > limit:
-            C.store(S, m, ci, cj, ck, amax, th, famax, fth)
+            C.store(S, mp, m, ci, ck, amax, th, famax, fth)
             D[D_ERROR] = ERR_OVERLAP
             D[D_ERR_I] = D[D_MAX_I]
             D[D_ERR_J] = D[D_MAX_J]
             D[D_ERR_STEP] = step0 + s + 1
             return s + 1
         maxd2, spread2, lowest = _kick_drift(kin, ft, ref, P, True, s < nsteps - 1)
-    C.store(S, m, ci, cj, ck, amax, th, famax, fth)
+    C.store(S, mp, m, ci, ck, amax, th, famax, fth)
     return nsteps
 
 
