@@ -16,7 +16,7 @@ import pandas as pd
 
 MC_TRIALS_PER_SECOND = 9.5e6
 MC_STEPS_PER_PARTICLE = {"pour": 8000.0, "tap": 5500.0}
-DEM_PARTICLE_STEPS_PER_SECOND = 5.5e6   # reference scene, mu = 0.1: pour 5.2e6, taps 6.5e6 (5.4e6 at rest)
+DEM_PARTICLE_STEPS_PER_SECOND = 8.0e6   # reference scene, mu = 0.1: pour 8.3e6, taps 8.6e6 (7.6e6 at rest)
 DEM_POUR_SECONDS = 1.5          # simulated time of a pour, s
 
 

@@ -19,17 +19,19 @@ is a search within one short row.  History is zeroed when a pair separates
 
 The scalar parameters travel in one float64 vector `P` (indices below) so the
 kernel signatures stay short; `D` is a small float64 vector the kernels report
-into (maximum overlap, rebuilds, error codes).
+into (maximum overlap, rebuilds of both lists, error codes).
 
-The floor contact of each sphere is handled directly (no list entry): n = +y,
-alpha = d/2 - (y - y_floor(t)), infinite mass.
+The floor contact of each sphere is a per-sphere contact, not a neighbour-list
+entry: n = +y, alpha = d/2 - (y - y_floor(t)), infinite mass.
 
 With friction the forces are evaluated over a contact list
-(simcore.dem.contacts): the touching pairs and floor contacts in
-structure-of-arrays blocks, built from amax/th/famax/fth at the start of every
-call and after every rebuild and written back before returning, so that the two
-contact laws run as one vectorised loop.  The arrays above stay the state (what
-checkpoints, the census and the tests read).  mu = 0 keeps the single pass below.
+(simcore.dem.contacts): the near pairs and floor contacts in structure-of-arrays
+blocks, built from amax/th/famax/fth after the first drift of every call, after
+every neighbour-list rebuild and when the spheres have moved too far for it,
+and written back before returning, so that the two contact laws run as one
+vectorised loop; the spheres' state runs packed (kin, ft) inside the call.  The
+arrays above stay the state (what checkpoints, the census and the tests read).
+mu = 0 keeps the single pass below.
 
 Velocity Verlet, with forces evaluated after the drift: the slip increment of a
 contact is dt times the relative tangential velocity at the half step, which
@@ -411,7 +413,9 @@ def _kick_drift(kin, ft, ref, P, close, open_next):
         wx = kin[i, C.K_OMG]
         wy = kin[i, C.K_OMG + 1]
         wz = kin[i, C.K_OMG + 2]
-        if close:
+        # the closing half kick of this step and the opening one of the next, as two
+        # additions (the same arithmetic as a run split between them)
+        for _ in range(close + open_next):
             vx += hdt * fx * inv_m
             vy += hdt * fy * inv_m
             vz += hdt * fz * inv_m
@@ -419,12 +423,6 @@ def _kick_drift(kin, ft, ref, P, close, open_next):
             wy += hdt * ty * inv_i
             wz += hdt * tz * inv_i
         if open_next:
-            vx += hdt * fx * inv_m
-            vy += hdt * fy * inv_m
-            vz += hdt * fz * inv_m
-            wx += hdt * tx * inv_i
-            wy += hdt * ty * inv_i
-            wz += hdt * tz * inv_i
             px = kin[i, C.K_POS] + dt * vx
             py = kin[i, C.K_POS + 1] + dt * vy
             pz = kin[i, C.K_POS + 2] + dt * vz

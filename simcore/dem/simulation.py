@@ -90,7 +90,7 @@ class DEMSimulation:
             self.trq = np.zeros((n, 3))
             self.th = np.zeros((n, NEIGHBOUR_CAPACITY, K.TH))
             self.fth = np.zeros((n, K.TH))
-            # the kernels' working copy of the touching pairs (rebuilt from amax/th in every call)
+            # the kernels' contact list and packed sphere records (built from amax/th in every call)
             self._contacts = C.allocate(n, MAX_CONTACTS_PER_SPHERE)
         else:   # mu = 0: no rotation, no tangential history, not even allocated
             self.omg = self.trq = self.th = self.fth = None
