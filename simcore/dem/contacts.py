@@ -10,8 +10,8 @@ arrays the chains of four contacts run side by side (docs/MODELS.md, Cost).
 The list holds every pair of the neighbour list closer than d + margin (and every
 floor contact closer than d/2 + margin), touching or not, and stays fixed until
 the spheres have moved far enough that a pair outside it could touch
-(`valid`): then, as after every neighbour-list rebuild and at the start of every
-kernel call, it is built again.  Between builds nothing is added or dropped, so a
+(`valid`): then, as after every neighbour-list rebuild and after the first drift
+of every kernel call, it is built again.  Between builds nothing is added or dropped, so a
 step has no per-pair contact test; a listed pair that does not touch gets zero
 force and zero history from the same branch-free loop, which is exactly what the
 canonical history holds for a pair that does not touch.
@@ -20,8 +20,9 @@ The list is a cache of the canonical history, which stays where the rest of the
 code expects it (amax, th per neighbour-list entry; famax, fth per sphere for the
 floor): `build` takes it from there, `store` writes it back.  Layout: the mp
 pair lanes row by row in neighbour-list order, then the floor lanes, m lanes in
-all; lane q is sphere ci[q] with partner cj[q] = nb[ci[q], ck[q]] (unsigned
-indices: the compiler then drops its negative-index fix-ups).  A step
+all; lane q is sphere ci[q] with partner cj[q] = nb[ci[q], ck[q]] (a floor lane
+has cj = ci and is known by q >= mp; unsigned indices: the compiler then drops
+its negative-index fix-ups).  A step
   1. gathers separation, relative velocity and summed spin of every lane
      (`gather`; the periodic image of a pair is fixed at the build),
   2. evaluates geometry, the Walton-Braun normal law and the regular case of
