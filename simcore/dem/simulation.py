@@ -27,9 +27,10 @@ from .params import DEMParams, choose_dt, shortest_collision_time, stable_dt_bou
 
 NEIGHBOUR_CAPACITY = 32   # half-list entries per sphere; spheres within (1 + skin) d of one sphere
                           # number well under 32 unless the packing has broken down
-MAX_CONTACTS_PER_SPHERE = 8   # contact-list lanes per sphere on average: a settled bed lists 3.1 (2.8
-                              # touching); at most 6 pairs (12 neighbours, each pair counted once) and the
-                              # floor touch; more means spheres overlapping far beyond a packing
+MAX_CONTACTS_PER_SPHERE = 8   # contact-list lanes per sphere on average: a settled bed lists 2.93, of
+                              # which 2.76 touch; at most 6 touching pairs (12 neighbours, each pair
+                              # counted once) and the floor; more means spheres overlapping far beyond
+                              # a packing
 CONTACT_MARGIN = 0.002    # in d: pairs listed for the laws when closer than (1 + margin) d (docs/MODELS.md, Cost)
 CONSECUTIVE_QUIET_CHECKS = 2
 
