@@ -6,7 +6,6 @@ Lengths are in whatever unit the caller uses (units of d in MC, metres in DEM).
 """
 from dataclasses import dataclass
 
-import numpy as np
 from numba import njit
 
 
@@ -34,11 +33,6 @@ def wrap_lateral(pos, lx, lz):
         # `%` can round up to exactly the period for tiny negative inputs.
         pos[i, 0] = x if x < lx else 0.0
         pos[i, 2] = z if z < lz else 0.0
-
-
-@njit(cache=True)
-def minimum_image(dx, length):
-    return dx - length * np.rint(dx / length)
 
 
 @njit(cache=True, inline="always")
