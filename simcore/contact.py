@@ -76,8 +76,8 @@ rotation (which the rotation keeps, so that test would always say "equal").
 `walton_tangential_regular` is the same law for the common case (a loaded
 contact that carries a force, a normal that turned by less than 0.2 degrees),
 written without a branch so that a loop over many contacts vectorises; it says
-when a contact is outside that case.  `walton_tangential` is the whole law: the
-regular case, else the general path.
+when a contact is outside that case, where `walton_tangential_irregular` takes
+over.  `walton_tangential` is the whole law: the regular case, else the other.
 """
 import math
 
@@ -242,6 +242,15 @@ def walton_tangential(tx, ty, tz, tmag, rstar, flag, normal_force, nx, ny, nz, d
         tx, ty, tz, tmag, rstar, flag, normal_force, nx, ny, nz, dsx, dsy, dsz, mu, k0)
     if regular:
         return otx, oty, otz, otm, ors, ofl, osl
+    return walton_tangential_irregular(tx, ty, tz, tmag, rstar, flag, normal_force, nx, ny, nz,
+                                       dsx, dsy, dsz, mu, k0)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def walton_tangential_irregular(tx, ty, tz, tmag, rstar, flag, normal_force, nx, ny, nz, dsx, dsy, dsz, mu, k0):
+    """walton_tangential where walton_tangential_regular says the contact is outside
+    the regular case (a fresh or unloaded contact, a large turn of the normal):
+    the same arguments and results."""
     mu_n = mu * normal_force
     dn = dsx * nx + dsy * ny + dsz * nz
     dsx -= dn * nx

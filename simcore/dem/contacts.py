@@ -42,7 +42,7 @@ import numpy as np
 from numba import njit
 
 from ..box import nearest_image
-from ..contact import walton_tangential, walton_tangential_regular
+from ..contact import walton_tangential_irregular, walton_tangential_regular
 
 BLOCK = 1024            # lanes per block
 ROW = BLOCK + 8         # a row of a block, padded by one cache line: rows 8 KiB apart would all
@@ -53,8 +53,7 @@ ROW = BLOCK + 8         # a row of a block, padded by one cache line: rows 8 KiB
  C_FX, C_FY, C_FZ, C_CX, C_CY, C_CZ, C_ALPHA, C_REG) = (k * ROW for k in range(27))
 ROWS = 27
 WIDTH = ROWS * ROW      # a block in the flat storage array
-_HISTORY = (C_TX, C_TY, C_TZ, C_TMAG, C_TSTAR, C_TFLAG)    # the order of a history record (kernels.TH);
-assert _HISTORY == tuple(C_TX + f * ROW for f in range(6))  # consecutive rows
+HISTORY = 6             # rows C_TX .. C_TFLAG: a tangential history record (kernels.TH), in its order
 
 
 K_POS, K_VEL, K_OMG, K_REF = 0, 3, 6, 9     # columns of `kin`
@@ -98,6 +97,22 @@ def _lane(S, q, i, j, k, reach, shift_x, shift_z, ci, cj, ck):
     return e
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _history_in(S, e, alpha_max, record):
+    """The canonical history of a contact (alpha_max, a TH record) into the lane at e."""
+    S[e + C_AM] = alpha_max
+    for f in range(HISTORY):
+        S[e + C_TX + f * ROW] = record[f]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _history_out(S, e, record):
+    """The lane at e's tangential history into record; returns its alpha_max."""
+    for f in range(HISTORY):
+        record[f] = S[e + C_TX + f * ROW]
+    return S[e + C_AM]
+
+
 @njit(cache=True, error_model="numpy")
 def build(kin, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci, cj, ck):
     """The list of the pairs closer than d + margin and the floor contacts closer
@@ -124,10 +139,7 @@ def build(kin, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci,
             if (dx + sx) ** 2 + dy * dy + (dz + sz) ** 2 < reach2:
                 if m == cap:
                     return -1, 0
-                e = _lane(S, m, i, j, k, d, sx, sz, ci, cj, ck)
-                S[e + C_AM] = amax[i, k]
-                for f in range(len(_HISTORY)):
-                    S[e + C_TX + f * ROW] = th[i, k, f]
+                _history_in(S, _lane(S, m, i, j, k, d, sx, sz, ci, cj, ck), amax[i, k], th[i, k])
                 m += 1
         kin[i, K_REF] = xi
         kin[i, K_REF + 1] = yi
@@ -138,9 +150,7 @@ def build(kin, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci,
             if m == cap:
                 return -1, 0
             e = _lane(S, m, i, i, 0, rad, 0.0, 0.0, ci, cj, ck)     # the floor: no partner
-            S[e + C_AM] = famax[i]
-            for f in range(len(_HISTORY)):
-                S[e + C_TX + f * ROW] = fth[i, f]
+            _history_in(S, e, famax[i], fth[i])
             m += 1
     return m, mp
 
@@ -152,14 +162,9 @@ def store(S, mp, m, ci, ck, amax, th, famax, fth):
         e = _base(q)
         i = ci[q]
         if q < mp:
-            k = ck[q]
-            amax[i, k] = S[e + C_AM]
-            for f in range(len(_HISTORY)):
-                th[i, k, f] = S[e + C_TX + f * ROW]
+            amax[i, ck[q]] = _history_out(S, e, th[i, ck[q]])
         else:
-            famax[i] = S[e + C_AM]
-            for f in range(len(_HISTORY)):
-                fth[i, f] = S[e + C_TX + f * ROW]
+            famax[i] = _history_out(S, e, fth[i])
 
 
 @njit(cache=True, error_model="numpy")
@@ -285,7 +290,7 @@ def _laws_general(B, mb, rad, k1, k2, k0, mu, slip_dt):
     for c in range(mb):
         if B[C_REG + c] == 0.0:
             nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, c, rad, k1, k2, slip_dt)
-            tx, ty, tz, tm, ts, fl, sl = walton_tangential(
+            tx, ty, tz, tm, ts, fl, sl = walton_tangential_irregular(
                 B[C_TX + c], B[C_TY + c], B[C_TZ + c], B[C_TMAG + c], B[C_TSTAR + c], B[C_TFLAG + c],
                 fn, nx, ny, nz, sx, sy, sz, mu, k0)
             B[C_TX + c] = tx
