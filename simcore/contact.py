@@ -162,6 +162,13 @@ def stiffness_factor(tmag, rstar, mu_n, increasing):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _in_tangent_plane(ax, ay, az, nx, ny, nz):
+    """a - (a.n) n: the slip increment in the tangent plane."""
+    an = ax * nx + ay * ny + az * nz
+    return ax - an * nx, ay - an * ny, az - an * nz
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _tangential_update(ux, uy, uz, tmag, rstar, flag, k_branch, r_turn, mu_n, dsx, dsy, dsz, k0):
     """Steps 3-7 once the direction u = T/|T| in the current tangent plane, the
     stiffness of the present branch and r_turn = min(|T|/(mu N), 1) are known;
@@ -199,14 +206,10 @@ def walton_tangential_regular(tx, ty, tz, tmag, rstar, flag, normal_force, nx, n
     carries a force (|T| > 0), whose normal turned by less than 0.2 degrees in
     the step (cos^2 of the angle between T and n below 1e-5) and whose bracket
     has a positive denominator.  Returns the result of walton_tangential and a
-    flag `regular`; where it is False the other values are meaningless and the
-    general walton_tangential must be used."""
+    flag `regular`; where it is False the other values are meaningless and
+    walton_tangential_irregular must be used."""
     mu_n = mu * normal_force
-    # the slip increment in the tangent plane
-    dn = dsx * nx + dsy * ny + dsz * nz
-    dsx -= dn * nx
-    dsy -= dn * ny
-    dsz -= dn * nz
+    dsx, dsy, dsz = _in_tangent_plane(dsx, dsy, dsz, nx, ny, nz)
     # 1. rotate T into the tangent plane keeping |T|: u = (T - (T.n) n) / |T - (T.n) n|
     inv_t = 1.0 / tmag
     tn = tx * nx + ty * ny + tz * nz
@@ -252,10 +255,7 @@ def walton_tangential_irregular(tx, ty, tz, tmag, rstar, flag, normal_force, nx,
     the regular case (a fresh or unloaded contact, a large turn of the normal):
     the same arguments and results."""
     mu_n = mu * normal_force
-    dn = dsx * nx + dsy * ny + dsz * nz
-    dsx -= dn * nx
-    dsy -= dn * ny
-    dsz -= dn * nz
+    dsx, dsy, dsz = _in_tangent_plane(dsx, dsy, dsz, nx, ny, nz)
     if tmag > 0.0:
         # 1. rotate T into the tangent plane keeping |T|, exactly (a large turn of the normal)
         inv_t = 1.0 / tmag
