@@ -13,9 +13,9 @@ if not config:
 
 
 
-validate(config, "config/schema/sweeps.schema.yaml")
+validate(config, "analysis/config/schemas/sweeps.schema.yaml")
 if "workprecision" in config:
-    validate({"workprecision": config["workprecision"]}, "config/schema/workprecision.schema.yaml")
+    validate({"workprecision": config["workprecision"]}, "analysis/config/schemas/workprecision.schema.yaml")
 
 
 include: "workflow/rules/common.smk"

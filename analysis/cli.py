@@ -2,11 +2,11 @@
 import argparse
 import sys
 
-from . import scene as scenes
+from analysis.config import scene as scenes
 
 
 def _simulate(args):
-    from .runner import simulate, progress_bar
+    from analysis.run.runner import simulate, progress_bar
     sc = scenes.load(args.scene, args.set)
     seed = sc["seed"] if args.seed is None else args.seed
     taps = sc["taps"] if args.taps is None else args.taps
@@ -17,7 +17,7 @@ def _simulate(args):
     sc["seed"], sc["taps"] = seed, taps
     cat = None
     if args.catalog:
-        from .catalog import Catalog
+        from analysis.store.catalog import Catalog
         cat = Catalog(args.catalog)
         cat.start(args.out, sc, seed, taps, sweep=args.sweep, swept=[k for k in args.swept.split(",") if k])
     try:
@@ -57,7 +57,7 @@ def _show(df, fmt):
 
 def _catalog(args):
     from pathlib import Path
-    from .catalog import Catalog
+    from analysis.store.catalog import Catalog
     if not Path(args.db).exists():
         raise scenes.SceneError(f"no results database at {args.db}")
     cat = Catalog(args.db)
@@ -72,17 +72,17 @@ def _catalog(args):
 
 
 def _pull(args):
-    from .catalog import Catalog
-    from .ensemble import pull
+    from analysis.store.catalog import Catalog
+    from analysis.stats.ensemble import pull
     ds = pull(Catalog(args.db), args.sweep, _where(args.where))
-    from .realization import write_atomic
+    from analysis.store.realization import write_atomic
     write_atomic(ds, args.out)
     dims = ", ".join(f"{k}={v}" for k, v in ds.sizes.items())
     print(f"{args.out}: {dims}")
 
 
 def _plan(args):
-    from .cost import plan
+    from analysis.run.cost import plan
     table = plan(args.config, args.db)
     _show(table, "table")
     print(f"total: {table['jobs'].sum()} realizations, {table['core_hours'].sum():.3g} core-hours")

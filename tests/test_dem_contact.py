@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from simcore.contact import cube_root, walton_braun_normal, walton_braun_energy, walton_tangential
+from simcore.dem.laws import cube_root, walton_braun_normal, walton_braun_energy, walton_tangential
 from simcore.dem import Material, shortest_collision_time, collision_time
 
 from dem_helpers import small_sim, run_until

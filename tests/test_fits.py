@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from analysis.ensemble import summarize
-from analysis.fits import (bootstrap_dataset, bootstrap_fit, critical_intensity, critical_intensity_dataset, fit_dataset, fit_inverse_log,
+from analysis.stats.ensemble import summarize
+from analysis.stats.fits import (bootstrap_dataset, bootstrap_fit, critical_intensity, critical_intensity_dataset, fit_dataset, fit_inverse_log,
                            fit_kww, fit_law, inverse_log, kww, model_curves, nu_infinity_against_intensity)
 
 NU0 = 0.58

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from analysis.microstructure import (contact_distribution, coordination_against_nu, ensemble_profiles,
+from analysis.stats.microstructure import (contact_distribution, coordination_against_nu, ensemble_profiles,
                                      integrate_profile, linear_fit, profile_map)
 from simcore.observables import MAX_CONTACTS, ObservationParams, observe
 from simcore.packings import fcc_crystal

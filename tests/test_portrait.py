@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from analysis.ensemble import summarize
-from analysis.fits import fit_dataset, kww
-from analysis.portrait import add_gamma_coordinate, improvement, improvement_portrait
+from analysis.stats.ensemble import summarize
+from analysis.stats.fits import fit_dataset, kww
+from analysis.stats.portrait import add_gamma_coordinate, improvement, improvement_portrait
 
 A = np.array([0.05, 0.1, 0.2, 0.4])     # a/d
 F = np.array([10.0, 30.0, 60.0])         # Hz

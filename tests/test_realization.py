@@ -7,7 +7,7 @@ import xarray as xr
 import yaml
 
 from analysis.cli import main
-from analysis.scene import load, SceneError, validate
+from analysis.config.scene import load, SceneError, validate
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = str(ROOT / "config" / "scenes" / "mc_small.yaml")
@@ -126,7 +126,7 @@ def test_state_from_a_file_continues_a_bed(tmp_path):
 
 def test_a_failing_tap_keeps_the_completed_taps_and_resume_finishes_them(tmp_path, monkeypatch):
     from analysis import runner
-    from analysis.scene import load
+    from analysis.config.scene import load
     from simcore import mc
     scene = load(SMALL, ["n_particles=144", "settle.check_interval_per_particle=350"])
     long = tmp_path / "long.nc"

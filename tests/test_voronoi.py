@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from analysis.voronoi import bed_cells, distributions, fit_normal, periodic_cells, snapshot_cells
+from analysis.stats.voronoi import bed_cells, distributions, fit_normal, periodic_cells, snapshot_cells
 from simcore.observables import free_surface_height
 from simcore.packings import fcc_crystal
 

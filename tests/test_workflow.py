@@ -13,7 +13,7 @@ import pytest
 import xarray as xr
 import yaml
 
-from analysis.catalog import Catalog
+from analysis.store.catalog import Catalog
 from test_realization import assert_same_realization
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -1,4 +1,4 @@
-"""Work-precision studies (analysis/workprecision.py) on tiny inputs."""
+"""Work-precision studies (analysis/workprecision/) on tiny inputs."""
 from pathlib import Path
 
 import numpy as np
@@ -6,7 +6,7 @@ import pytest
 import xarray as xr
 
 from analysis import workprecision as wp
-from analysis.scene import load, read_yaml
+from analysis.config.scene import load, read_yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 MC_TINY = str(ROOT / "config" / "scenes" / "mc_tiny.yaml")
@@ -100,4 +100,4 @@ def test_a_tiny_config_writes_every_table_and_figure(tmp_path):
 def test_the_default_config_matches_its_schema():
     import jsonschema
     cfg = read_yaml((ROOT / "config" / "workprecision.yaml").read_text())
-    jsonschema.validate(cfg, read_yaml((ROOT / "config" / "schema" / "workprecision.schema.yaml").read_text()))
+    jsonschema.validate(cfg, read_yaml((ROOT / "analysis" / "config" / "schemas" / "workprecision.schema.yaml").read_text()))

@@ -4,7 +4,7 @@
 - `kernels`: the Numba hot loops (velocity Verlet, forces, neighbour lists),
 - `simulation`: `DEMSimulation`, the pour / tap / vibration protocols and the
   instability checks.
-The contact laws themselves live in `simcore.contact`.
+The contact laws themselves live in `simcore.dem.laws`.
 """
 from .params import (DEMParams, Drive, Integrator, Material, Pour, Record, DEMTimestepError,
                      choose_dt, collision_time, shortest_collision_time, stable_dt_bound,

@@ -25,7 +25,7 @@ The floor contact of each sphere is a per-sphere contact, not a neighbour-list
 entry: n = +y, alpha = d/2 - (y - y_floor(t)), infinite mass.
 
 With friction the forces are evaluated over a contact list
-(simcore.dem.contacts): the near pairs and floor contacts in structure-of-arrays
+(simcore.dem.contact_list): the near pairs and floor contacts in structure-of-arrays
 blocks, built from amax/th/famax/fth after the first drift of every call, after
 every neighbour-list rebuild and when the spheres have moved too far for it,
 and written back before returning, so that the two contact laws run as one
@@ -46,8 +46,8 @@ from numba import njit
 
 from ..box import nearest_image, wrap_lateral
 from ..cells import cell_of_point
-from ..contact import SLIDING_TOLERANCE
-from . import contacts as C
+from .laws import SLIDING_TOLERANCE
+from . import contact_list as C
 
 TH = 6          # tangential history record: tx, ty, tz, |T|, r* = T*/(mu N), flag
 T_MAG, T_STAR, T_FLAG = 3, 4, 5
@@ -337,7 +337,7 @@ def initial_forces_frictionless(pos, frc, nb, nbn, amax, famax, yf, P, D):
 
 @njit(cache=True, error_model="numpy")
 def _pack(pos, vel, omg, frc, trq, kin, ft):
-    """The spheres' state into the kernel's packed copies (simcore.dem.contacts.allocate)."""
+    """The spheres' state into the kernel's packed copies (simcore.dem.contact_list.allocate)."""
     for i in range(pos.shape[0]):
         for a in range(3):
             kin[i, C.K_POS + a] = pos[i, a]
@@ -373,7 +373,7 @@ def _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, yf, P, D)
 @njit(cache=True, error_model="numpy")
 def _contact_forces(kin, ft, S, ci, cj, mp, m, yf, slip_dt, P, D):
     """Add the force and torque of every listed contact to ft (steps 1-3 of
-    simcore.dem.contacts); the largest overlap seen goes into D."""
+    simcore.dem.contact_list); the largest overlap seen goes into D."""
     C.gather(S, mp, m, ci, cj, kin, yf)
     C.laws(S, m, slip_dt, P[P_R], P[P_K1], P[P_K2], P[P_K0], P[P_MU])
     q = C.scatter(S, mp, m, ci, cj, ft, D[D_MAX_ALPHA])
@@ -536,7 +536,7 @@ def advance_frictionless(pos, vel, frc, ref, nb, nbn, amax, famax, P, D, step0, 
 def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, fth,
                        S, ci, cj, ck, kin, ft, P, D, step0, nsteps):
     """As advance_frictionless, with rotation and Walton's tangential law.  The
-    contacts run from a contact list (simcore.dem.contacts), built from amax/th
+    contacts run from a contact list (simcore.dem.contact_list), built from amax/th
     after the first drift, after every neighbour-list rebuild and whenever the
     spheres have moved too far for it, and written back before returning; the
     spheres' state runs packed in kin and ft, copied back before returning."""

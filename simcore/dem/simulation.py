@@ -21,7 +21,7 @@ import numpy as np
 from ..observables import ObservationParams, free_surface_height, slab_solid_volume, SPHERE_VOLUME
 from ..cells import cell_order
 from ..packings import random_placement, fcc_crystal, region_height
-from . import contacts as C
+from . import contact_list as C
 from . import kernels as K
 from .params import DEMParams, choose_dt, shortest_collision_time, stable_dt_bound
 

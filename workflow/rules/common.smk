@@ -3,10 +3,10 @@ import shlex
 
 from snakemake.exceptions import WorkflowError
 
-from analysis.cost import slurm_runtime_minutes
-from analysis.products import KINDS as ANALYSES
-from analysis.scene import SceneError
-from analysis.sweep import load_sweeps
+from analysis.run.cost import slurm_runtime_minutes
+from analysis.present.products import KINDS as ANALYSES
+from analysis.config.scene import SceneError
+from analysis.config.sweep import load_sweeps
 
 try:
     # every realization's scene is validated here, before any job runs

@@ -4,10 +4,10 @@ sys.stderr = open(snakemake.log[0], "w")
 
 import xarray as xr
 
-from analysis.catalog import Catalog
-from analysis.figures import draw
-from analysis.products import product
-from analysis.realization import write_atomic
+from analysis.store.catalog import Catalog
+from analysis.present.figures import draw
+from analysis.present.products import product
+from analysis.store.realization import write_atomic
 
 kind, sweep = snakemake.wildcards.kind, snakemake.wildcards.sweep
 with xr.open_dataset(snakemake.input.ensemble) as ens:

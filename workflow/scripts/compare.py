@@ -4,10 +4,10 @@ sys.stderr = open(snakemake.log[0], "w")
 
 import xarray as xr
 
-from analysis.catalog import Catalog
-from analysis.figures import comparison as draw_comparison
-from analysis.products import comparison
-from analysis.realization import write_atomic
+from analysis.store.catalog import Catalog
+from analysis.present.figures import comparison as draw_comparison
+from analysis.present.products import comparison
+from analysis.store.realization import write_atomic
 
 datasets = {}
 for name, path in zip(snakemake.params.sweeps, snakemake.input):

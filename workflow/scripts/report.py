@@ -4,8 +4,8 @@ sys.stderr = open(snakemake.log[0], "w")
 
 from pathlib import Path
 
-from analysis.catalog import Catalog
-from analysis.report import write_report
+from analysis.store.catalog import Catalog
+from analysis.present.report import write_report
 
 text = write_report(snakemake.params.sweeps, "results", Catalog(snakemake.params.catalog), snakemake.params.files,
                     snakemake.params.comparisons)

@@ -1,7 +1,7 @@
 """Snakemake script of the `workprecision` rule (also runnable by hand).
 
 Inputs:  snakemake.config["workprecision"] (see config/workprecision.yaml and
-         config/schema/workprecision.schema.yaml); scenes are read from the paths it names.
+         analysis/config/schemas/workprecision.schema.yaml); scenes are read from the paths it names.
 Params:  outdir  - folder for every table and figure (analysis.workprecision.output_paths(outdir)
                    lists them: {table}.nc/.csv, {figure}.png, summary.yaml).
 Output:  summary - summary.yaml in outdir, written last (the headline numbers).
@@ -14,7 +14,7 @@ from pathlib import Path
 
 
 def main(cfg, outdir):
-    from analysis.scene import load
+    from analysis.config.scene import load
     from analysis.workprecision import run_all, write_outputs
     write_outputs(run_all(cfg, load), outdir)
 
@@ -27,7 +27,7 @@ if "snakemake" in globals():
         raise SystemExit("workprecision: output.summary must be outdir/summary.yaml")
     main(snakemake.config["workprecision"], outdir)
 elif __name__ == "__main__":
-    from analysis.scene import read_yaml
+    from analysis.config.scene import read_yaml
     if len(sys.argv) != 3:
         raise SystemExit("usage: workprecision.py CONFIG.yaml OUTDIR")
     with open(sys.argv[1]) as fh:

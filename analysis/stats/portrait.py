@@ -1,7 +1,7 @@
 """Phase portraits of the improvement (nu_inf - nu_0) / nu_0 over two swept parameters.
 
 E.g. over (amplitude_over_d, frequency) for continuous vibration or (Gamma, frequency) for
-tap sweeps.  nu_inf per parameter point comes from `analysis.fits.nu_infinity_against_intensity`
+tap sweeps.  nu_inf per parameter point comes from `analysis.stats.fits.nu_infinity_against_intensity`
 (steady state where reached, the fit elsewhere) when fits are given, or from the mean over
 the final taps otherwise; nu_0 is the ensemble mean at tap 0.
 
@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from analysis.fits import nu_infinity_against_intensity
+from analysis.stats.fits import nu_infinity_against_intensity
 
 G = 9.81  # m/s^2, as in SPEC
 
@@ -43,7 +43,7 @@ def improvement_portrait(summary: xr.Dataset, dims, fits: xr.Dataset | None = No
                          cube: xr.Dataset | None = None):
     """Improvement (nu_inf - nu_0)/nu_0 over the two swept dimensions `dims`.
 
-    With `fits` (from `analysis.fits.fit_dataset` on the same summary): nu_inf from steady
+    With `fits` (from `analysis.stats.fits.fit_dataset` on the same summary): nu_inf from steady
     states where reached, from the fits elsewhere, with `source` and `reliable` carried over.
     Without: nu_inf is the mean over the last `n_final` taps (source 'final_taps', reliable
     where the steady test holds).  `cube` (per seed) refines the errors of window means."""

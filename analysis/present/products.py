@@ -10,9 +10,9 @@ so a user can redraw them in their own style.
 import numpy as np
 import xarray as xr
 
-from . import fits as F
-from . import microstructure as M
-from .ensemble import point_label, summarize, swept_points
+from analysis.stats import fits as F
+from analysis.stats import microstructure as M
+from analysis.stats.ensemble import point_label, summarize, swept_points
 
 KINDS = ("nu_vs_tap", "nu_vs_parameter", "fits", "profiles", "coordination", "voronoi", "portrait", "nu_vs_time")
 SUMMARY_SUFFIXES = ("_mean", "_sigma", "_stderr")
@@ -136,7 +136,7 @@ def product_coordination(ens, swept, **_):
 
 def product_voronoi(ens, swept, realization_files=(), points=(), snapshot=None, floor_margin=2.0,
                     surface_margin=2.0, **_):
-    from .voronoi import distributions, snapshot_cells
+    from analysis.stats.voronoi import distributions, snapshot_cells
     groups = {}
     for path, point in zip(realization_files, points):
         key = tuple(point[d] for d in swept)
@@ -164,7 +164,7 @@ def product_voronoi(ens, swept, realization_files=(), points=(), snapshot=None, 
 
 
 def product_portrait(ens, swept, **_):
-    from .portrait import improvement_portrait
+    from analysis.stats.portrait import improvement_portrait
     if len(swept) < 2:
         raise ValueError("a portrait needs two swept parameters (e.g. amplitude_over_d and frequency)")
     summary = summary_of(ens)

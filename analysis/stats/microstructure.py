@@ -1,10 +1,10 @@
 """Microstructure of the ensembles: profiles, the (tap x y) map, <N_c> against nu, N_c distributions.
 
-Inputs are ensemble cubes (`analysis.ensemble.cube`) holding the per-seed variables, e.g.
+Inputs are ensemble cubes (`analysis.stats.ensemble.cube`) holding the per-seed variables, e.g.
 nu_profile(gamma, seed, tap, y), n_bar(..., seed, tap, y), nu(..., seed, tap),
 coordination(..., seed, tap), coordination_distribution(..., seed, tap, n_contacts)
 (pass them in `variables=` when building the cube).  Ensemble statistics over `seed`
-follow analysis.ensemble: the mean, the population sigma (ddof = 0) and the standard
+follow analysis.stats.ensemble: the mean, the population sigma (ddof = 0) and the standard
 error sigma / sqrt(M - 1), M the number of seeds with a finite value.
 """
 from __future__ import annotations

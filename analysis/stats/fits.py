@@ -23,7 +23,7 @@ How the fits are done, and why:
   propagated into the fitted parameters to first order: with J the weighted Jacobian
   and g = dp/dnu_0 = -(J^T W J)^-1 J^T W df/dnu_0, cov_total = cov_fit + g g^T s_0^2.
   `covariance` is this total covariance; `cov_nu0` holds cov(p, nu_0) = g s_0^2 for
-  quantities that combine nu_inf and nu_0 (the improvement of `analysis.portrait`).
+  quantities that combine nu_inf and nu_0 (the improvement of `analysis.stats.portrait`).
 - Limitation (documented, not hidden): the ensemble means at different taps come from
   the same realizations and are therefore correlated tap to tap; the fit treats them
   as independent.  The errors are calibrated for independent errors (tests/test_fits.py).
@@ -643,7 +643,7 @@ def bootstrap_fit(n, nu_per_seed, model="kww", n_boot=100, seed=0, **kw):
     """Errors of the fitted parameters from a bootstrap over seeds.
 
     nu_per_seed: array (seed, tap).  Each resample draws M seeds with replacement, forms
-    the ensemble mean and standard error per tap as `analysis.ensemble.summarize` does, and
+    the ensemble mean and standard error per tap as `analysis.stats.ensemble.summarize` does, and
     refits; the spread of the estimates includes the tap-to-tap correlation of the means
     (the same realizations are followed over all taps), which the weighted fit ignores.
     Returns (std of each parameter over the successful resamples, fraction of resamples

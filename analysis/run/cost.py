@@ -27,7 +27,7 @@ def realization_seconds(scene, taps):
         pour = MC_STEPS_PER_PARTICLE["pour"] * n if scene["initial"]["state"] == "poured" else 0.0
         return (pour + MC_STEPS_PER_PARTICLE["tap"] * n * taps) / MC_TRIALS_PER_SECOND
     from simcore.dem.params import choose_dt
-    from .dem_scene import dem_params
+    from analysis.config.build import dem_params
     p = dem_params(scene)
     dt = choose_dt(p.material, p.integrator)
     drv = scene["drive"]
@@ -41,7 +41,7 @@ def measured_seconds_per_tap(db, model, n):
     """Median measured wall time per tap of complete realizations of (model, N), or None."""
     if not db or not Path(db).exists():
         return None
-    from .catalog import Catalog
+    from analysis.store.catalog import Catalog
     df = Catalog(db).realizations(model=model, status="complete", where={"n_particles": n})
     df = df[df["taps_done"] > 0]
     if not len(df):
@@ -50,7 +50,7 @@ def measured_seconds_per_tap(db, model, n):
 
 
 def plan(config_path, db=None):
-    from .sweep import load_config
+    from analysis.config.sweep import load_config
     _, sweeps = load_config(config_path)
     rows = []
     for name, sw in sweeps.items():

@@ -68,10 +68,10 @@ def build_dem(scene: dict, seed: int = None) -> DEMSimulation:
     params = dem_params(scene)
     positions = None
     if params.initial == "given":
-        from analysis.scene import initial_positions_from_file
+        from analysis.config.scene import initial_positions_from_file
         positions = initial_positions_from_file(scene["initial"]["path"], params.n)
     obs = None
     if "observe" in scene:
-        from analysis.scene import observation_params
+        from analysis.config.scene import observation_params
         obs = observation_params(scene)
     return DEMSimulation(params, positions_in_d=positions, observation=obs)

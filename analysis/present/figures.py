@@ -8,7 +8,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .ensemble import point_label, swept_points  # noqa: E402
+from analysis.stats.ensemble import point_label, swept_points  # noqa: E402
 
 SYMBOLS = {"gamma": "γ", "Gamma": "Γ", "lam": "λ", "match_gamma": "γ (matched)", "friction": "μ",
            "frequency": "f", "amplitude_over_d": "a/d", "restitution": "e", "n_particles": "N", "point": ""}

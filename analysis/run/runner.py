@@ -17,8 +17,8 @@ from pathlib import Path
 from simcore.observables import observe
 from simcore.rng import stage_rng
 
-from . import realization
-from .scene import SceneError, build_simulation, observation_params
+from analysis.store import realization
+from analysis.config.scene import SceneError, build_simulation, observation_params
 
 
 def partial_path(out):

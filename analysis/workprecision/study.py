@@ -248,7 +248,7 @@ def dem_collisions(n_values, setup: CollisionSetup = CollisionSetup(), n_ref=320
 def _dem_bed_params(scene, n_coll, initial="poured"):
     """DEMParams of a validated DEM scene with dt = t_c / n_coll."""
     import dataclasses
-    from analysis.dem_scene import dem_params
+    from analysis.config.build import dem_params
     p = dem_params(scene)
     ig = dataclasses.replace(p.integrator, dt=None, steps_per_collision=float(n_coll))
     return dataclasses.replace(p, integrator=ig, initial=initial,
@@ -259,7 +259,7 @@ def dem_bed(scene, n_values, seeds=(0, 1, 2), taps=2, n_pour=25):
     """Tapped-bed work-precision.  Each seed is poured once (at n_pour); every n then
     taps that same poured bed `taps` times.  Returns nu, floor load, largest overlap and
     wall time per (seed, n), their deviation from the finest n, and the seed spread."""
-    from analysis.scene import observation_params
+    from analysis.config.scene import observation_params
     n_values = np.asarray(sorted(set(int(v) for v in n_values)))
     obs = observation_params(scene)
     nu = np.full((len(seeds), n_values.size), np.nan)
@@ -325,7 +325,7 @@ REFERENCE_CRITERION = {"tolerance": 1e-3, "check_interval_per_particle": 1e6 / 3
 
 def mc_scene_parts(scene):
     """(n, observation params, base SettleParams, pour delta0, gamma) of a validated MC lift scene."""
-    from analysis.scene import observation_params, settle_counts
+    from analysis.config.scene import observation_params, settle_counts
     check, budget = settle_counts(scene)
     st = {k: v for k, v in scene["settle"].items()
           if k not in ("check_interval_per_particle", "max_steps_per_particle")}
@@ -755,7 +755,7 @@ def write_outputs(res, outdir):
     import os
     from pathlib import Path
     import yaml
-    from analysis.realization import write_atomic
+    from analysis.store.realization import write_atomic
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
 

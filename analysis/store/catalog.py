@@ -89,7 +89,7 @@ class Catalog:
     def start(self, path, scene, seed, taps, sweep=None, swept=()):
         flat = _flat({k: v for k, v in scene.items() if k not in ("seed", "taps")})
         point = {k: flat.get(k) for k in swept}
-        from .realization import code_version
+        from analysis.store.realization import code_version
         with closing(self._connect()) as db, db:
             db.execute("INSERT OR REPLACE INTO realizations (path, sweep, model, point, params, seed, "
                        "taps_requested, taps_done, status, reason, wall_time, code_version, checksum, updated) "
@@ -116,7 +116,7 @@ class Catalog:
                        (str(reason)[:2000], _now(), self._key(path)))
 
     def dataset(self, path, kind, sweep=None, n_inputs=0):
-        from .realization import code_version
+        from analysis.store.realization import code_version
         with closing(self._connect()) as db, db:
             db.execute("INSERT OR REPLACE INTO datasets VALUES (?, ?, ?, ?, ?, ?, ?)",
                        (self._key(path), kind, sweep, int(n_inputs), sha256(path), code_version(), _now()))

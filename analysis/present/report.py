@@ -4,7 +4,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from .ensemble import point_label, swept_points
+from analysis.stats.ensemble import point_label, swept_points
 
 
 def _pm(v, e, digits=4):

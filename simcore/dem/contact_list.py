@@ -42,7 +42,7 @@ import numpy as np
 from numba import njit
 
 from ..box import nearest_image
-from ..contact import walton_tangential_irregular, walton_tangential_regular
+from .laws import walton_tangential_irregular, walton_tangential_regular
 
 BLOCK = 1024            # lanes per block
 ROW = BLOCK + 8         # a row of a block, padded by one cache line: rows 8 KiB apart would all

@@ -1,6 +1,6 @@
 """Scenes: the YAML that states one realization's physics and outputs.
 
-A scene is validated against analysis/schema/scene.schema.yaml (unknown keys
+A scene is validated against analysis/config/schemas/scene.schema.yaml (unknown keys
 and bad values fail at once, naming the key), its defaults are filled in, and
 checks the schema cannot express (a crystal that must tile the box, a step
 size wider than the box, ...) follow.  `build_simulation` turns a validated
@@ -49,7 +49,7 @@ class SceneError(ValueError):
 
 
 def _schema():
-    text = resources.files("analysis").joinpath("schema/scene.schema.yaml").read_text()
+    text = resources.files("analysis.config").joinpath("schemas/scene.schema.yaml").read_text()
     return read_yaml(text)
 
 
@@ -259,5 +259,5 @@ def build_simulation(scene):
             initial=mc.InitialParams(state=ini["state"], fill_fraction=ini["fill_fraction"],
                                      pour_delta0=scene["pour"]["delta0"], settle=ini["settle"],
                                      positions=positions))
-    from analysis.dem_scene import build_dem
+    from analysis.config.build import build_dem
     return build_dem(scene)

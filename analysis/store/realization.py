@@ -48,7 +48,7 @@ PROFILES = {
 @functools.lru_cache(maxsize=1)   # one git call per process, not one per file written
 def code_version():
     """The package version, plus the git commit when run from a checkout."""
-    here = Path(__file__).resolve().parent.parent
+    here = Path(analysis.__file__).resolve().parent
     try:
         rev = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=here, capture_output=True,
                              text=True, timeout=5)

@@ -1,6 +1,6 @@
 """Sweeps: named scenes expanded over swept scene keys and seeds.
 
-A sweep configuration (config/*.yaml, schema config/schema/sweeps.schema.yaml)
+A sweep configuration (config/*.yaml, schema analysis/config/schemas/sweeps.schema.yaml)
 names sweeps; each gives a scene file, fixed overrides (`set`), swept keys
 (lists or ranges), seeds and taps.  Every combination of swept values is a
 *point*, written in paths as `key~value/...` (Snakemake's Paramspace), and
@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from .scene import SceneError, load, read_yaml
+from analysis.config.scene import SceneError, load, read_yaml
 
 # keys that describe the same thing in different ways: setting one removes the others
 # from the scene ((Gamma, f) or (a/d, f) for a drive; gamma, lam or match_gamma for a tap)
@@ -129,8 +129,8 @@ def load_config(path):
     import jsonschema
     with open(path) as fh:
         config = read_yaml(fh) or {}
-    schema = yaml.safe_load(Path(__file__).resolve().parent.parent.joinpath(
-        "config", "schema", "sweeps.schema.yaml").read_text())
+    schema = yaml.safe_load(Path(__file__).resolve().parent.joinpath(
+        "schemas", "sweeps.schema.yaml").read_text())
     errors = sorted(jsonschema.Draft202012Validator(schema).iter_errors(config), key=lambda e: list(e.absolute_path))
     if errors:
         lines = [f"  {'.'.join(map(str, e.absolute_path)) or '(top level)'}: {e.message}" for e in errors]

@@ -1,0 +1,1 @@
+"""Storage: the realization file format (netCDF) and the results database."""
