@@ -1,10 +1,12 @@
 """Discrete element tapping (SPEC "Model 2"): inelastic frictional soft spheres.
 
 - `params`: the typed parameter records and the time-step choice,
-- `kernels`: the Numba hot loops (velocity Verlet, forces, neighbour lists),
+- `laws`: the contact laws (Walton-Braun normal, Walton tangential) and their history record,
+- `neighbours`: the half neighbour lists and the history carried across rebuilds,
+- `contact_list`: the structure-of-arrays contact list the frictional forces run over,
+- `kernels`: the Numba hot loops (velocity Verlet, forces),
 - `simulation`: `DEMSimulation`, the pour / tap / vibration protocols and the
   instability checks.
-The contact laws themselves live in `simcore.dem.laws`.
 """
 from .params import (DEMParams, Drive, Integrator, Material, Pour, Record, DEMTimestepError,
                      choose_dt, collision_time, shortest_collision_time, stable_dt_bound,

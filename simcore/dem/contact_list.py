@@ -53,7 +53,7 @@ ROW = BLOCK + 8         # a row of a block, padded by one cache line: rows 8 KiB
  C_FX, C_FY, C_FZ, C_CX, C_CY, C_CZ, C_ALPHA, C_REG) = (k * ROW for k in range(27))
 ROWS = 27
 WIDTH = ROWS * ROW      # a block in the flat storage array
-HISTORY = 6             # rows C_TX .. C_TFLAG: a tangential history record (kernels.TH), in its order
+HISTORY = 6             # rows C_TX .. C_TFLAG: a tangential history record (laws.TH), in its order
 
 
 K_POS, K_VEL, K_OMG, K_REF = 0, 3, 6, 9     # columns of `kin`

@@ -85,6 +85,9 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 SLIDING_TOLERANCE = 1.0 - 1e-9   # |T| >= (1 - 1e-9) mu N counts as full sliding
+# The tangential history record of a contact, as the kernels store it: tx, ty, tz, |T|, r* = T*/(mu N), flag
+TH = 6
+T_MAG, T_STAR, T_FLAG = 3, 4, 5
 
 
 @njit(cache=True, error_model="numpy", inline="always")

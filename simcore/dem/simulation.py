@@ -23,6 +23,7 @@ from ..cells import cell_order
 from ..packings import random_placement, fcc_crystal, region_height
 from . import contact_list as C
 from . import kernels as K
+from . import neighbours
 from .params import DEMParams, choose_dt, shortest_collision_time, stable_dt_bound
 
 NEIGHBOUR_CAPACITY = 32   # half-list entries per sphere; spheres within (1 + skin) d of one sphere
@@ -168,7 +169,7 @@ class DEMSimulation:
 
     def _rebuild(self):
         th = self.th if self.frictional else np.zeros((1, 1, K.TH))
-        bad = K.rebuild(self.pos, self.ref, self.P[K.P_LX], self.P[K.P_LZ], self.P[K.P_RC],
+        bad = neighbours.rebuild(self.pos, self.ref, self.P[K.P_LX], self.P[K.P_LZ], self.P[K.P_RC],
                         self.nb, self.nbn, self.amax, th, self.frictional)
         if bad >= 0:
             raise DEMInstability(f"neighbour row of particle {bad} overflowed ({NEIGHBOUR_CAPACITY} partners "

@@ -1,0 +1,176 @@
+"""The DEM neighbour list: half lists (partners j > i within d + skin) built in
+O(N) from a cell grid, periodic in x and z, with the contact history of every
+pair that stays listed carried across a rebuild.
+
+Layout (see simcore.dem.kernels): nb (N, CAP) int32 partners, nbn (N,) int32
+entries in use, amax (N, CAP) alpha_max and th (N, CAP, TH) tangential history
+of the pair (i, nb[i, k]).  Because the list is a half list ordered by index,
+the pair (i, j), i < j, lives in row i before and after every rebuild, so
+carrying history across a rebuild is a search within one short row.
+"""
+import numpy as np
+from numba import njit
+
+from ..box import nearest_image, wrap_lateral
+from ..cells import cell_of_point
+from .laws import TH
+
+
+@njit(cache=True, error_model="numpy")
+def _grid(pos, lx, lz, rc):
+    """Cell geometry [nx, ny, nz, hx, hy, hz, y0, lx, lz] (the layout of simcore.cells)
+    with cells >= rc.  The vertical span covers the spheres, but at most about
+    4 N / (nx nz) + 4 layers: spheres above it fall into the top layer, which
+    catches everything above (correct at any height, memory O(N))."""
+    n = pos.shape[0]
+    ylo = np.inf
+    yhi = -np.inf
+    for i in range(n):
+        y = pos[i, 1]
+        if y < ylo:
+            ylo = y
+        if y > yhi:
+            yhi = y
+    nx = max(1, int(lx // rc))
+    nz = max(1, int(lz // rc))
+    ny = max(1, int((yhi - ylo) // rc))
+    ny_cap = 4 * n // (nx * nz) + 4
+    if ny > ny_cap:
+        ny = ny_cap
+        hy = rc
+    else:
+        hy = max(yhi - ylo, rc) / ny
+    geom = np.empty(9)
+    geom[0] = nx
+    geom[1] = ny
+    geom[2] = nz
+    geom[3] = lx / nx
+    geom[4] = hy
+    geom[5] = lz / nz
+    geom[6] = ylo
+    geom[7] = lx
+    geom[8] = lz
+    return geom
+
+
+@njit(cache=True, error_model="numpy")
+def neighbour_lists(pos, lx, lz, rc, cap):
+    """Half lists (j > i) of all partners within rc, periodic in x and z, in O(N).
+    Needs lx, lz >= 2 rc (one periodic image at most) and wrapped positions.
+    Returns (nb, nbn, overflow): overflow = -1, or a particle whose row is full."""
+    n = pos.shape[0]
+    geom = _grid(pos, lx, lz, rc)
+    nx = int(geom[0])
+    ny = int(geom[1])
+    nz = int(geom[2])
+    ncell = nx * ny * nz
+    cell = np.empty(n, dtype=np.int32)
+    start = np.zeros(ncell + 1, dtype=np.int32)
+    for i in range(n):
+        c = cell_of_point(pos[i, 0], pos[i, 1], pos[i, 2], geom)
+        cell[i] = c
+        start[c + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, dtype=np.int32)
+    for i in range(n):
+        c = cell[i]
+        order[fill[c]] = i
+        fill[c] += 1
+    nb = np.empty((n, cap), dtype=np.int32)
+    nbn = np.zeros(n, dtype=np.int32)
+    xs = np.empty(3, dtype=np.int64)
+    zs = np.empty(3, dtype=np.int64)
+    rc2 = rc * rc
+    for i in range(n):
+        c = cell[i]
+        ix = c % nx
+        iz = (c // nx) % nz
+        iy = c // (nx * nz)
+        # distinct neighbouring columns (a narrow grid would otherwise visit a cell twice)
+        if nx >= 3:
+            mx = 3
+            xs[0] = (ix + nx - 1) % nx
+            xs[1] = ix
+            xs[2] = (ix + 1) % nx
+        else:
+            mx = nx
+            for q in range(nx):
+                xs[q] = q
+        if nz >= 3:
+            mz = 3
+            zs[0] = (iz + nz - 1) % nz
+            zs[1] = iz
+            zs[2] = (iz + 1) % nz
+        else:
+            mz = nz
+            for q in range(nz):
+                zs[q] = q
+        xi = pos[i, 0]
+        yi = pos[i, 1]
+        zi = pos[i, 2]
+        for jy in range(max(iy - 1, 0), min(iy + 2, ny)):
+            for a in range(mz):
+                for b in range(mx):
+                    cc = (jy * nz + zs[a]) * nx + xs[b]
+                    for q in range(start[cc], start[cc + 1]):
+                        j = order[q]
+                        if j <= i:
+                            continue
+                        dx = nearest_image(xi - pos[j, 0], lx)
+                        dz = nearest_image(zi - pos[j, 2], lz)
+                        dy = yi - pos[j, 1]
+                        if dx * dx + dy * dy + dz * dz <= rc2:
+                            k = nbn[i]
+                            if k == cap:
+                                return nb, nbn, i
+                            nb[i, k] = j
+                            nbn[i] = k + 1
+    return nb, nbn, -1
+
+
+@njit(cache=True, error_model="numpy")
+def rebuild(pos, ref, lx, lz, rc, nb, nbn, amax, th, frictional):
+    """Wrap positions, rebuild the half lists in place and carry the history of
+    every pair that is still listed.  Returns -1, or a particle whose row overflowed
+    (then nothing has been changed but the lateral wrap)."""
+    wrap_lateral(pos, lx, lz)
+    cap = nb.shape[1]
+    nb2, nbn2, bad = neighbour_lists(pos, lx, lz, rc, cap)
+    if bad >= 0:
+        return bad
+    n = pos.shape[0]
+    tmp_a = np.zeros(cap)
+    tmp_t = np.zeros((cap, TH))
+    for i in range(n):
+        m_old = nbn[i]
+        for k in range(nbn2[i]):
+            j = nb2[i, k]
+            found = -1
+            for q in range(m_old):
+                if nb[i, q] == j:
+                    found = q
+                    break
+            if found >= 0:
+                tmp_a[k] = amax[i, found]
+                if frictional:
+                    for c in range(TH):
+                        tmp_t[k, c] = th[i, found, c]
+            else:
+                tmp_a[k] = 0.0
+                if frictional:
+                    for c in range(TH):
+                        tmp_t[k, c] = 0.0
+        for k in range(nbn2[i]):
+            nb[i, k] = nb2[i, k]
+            amax[i, k] = tmp_a[k]
+            if frictional:
+                for c in range(TH):
+                    th[i, k, c] = tmp_t[k, c]
+        nbn[i] = nbn2[i]
+    for i in range(n):
+        ref[i, 0] = pos[i, 0]
+        ref[i, 1] = pos[i, 1]
+        ref[i, 2] = pos[i, 2]
+    return -1
