@@ -1,77 +1,169 @@
-"""Turn a validated DEM scene (defaults filled in) into a `DEMSimulation`.
+"""Scene -> simulation: where a validated scene becomes simcore's parameter records.
 
-The scene's box lengths are in units of d, everything else in SI.  The drive
-gives exactly one of `amplitude_over_d` and `Gamma`; the other follows from
-Gamma = a (2 pi f)^2 / g.  Keys the schema does not (yet) define are read with
-`.get` and the documented defaults of simcore.dem.params.
+`build_simulation(scene)` returns an `MCSimulation` or a `DEMSimulation`, both of
+which follow `simcore.Simulation`.  The scene must have been validated
+(`analysis.config.scene.validate`), which fills in every default from the schema
+(analysis/config/schemas/scene.schema.yaml); this module states no default of
+its own and indexes the scene directly.
+
+DEM: the box lengths are in units of d, everything else in SI.  The drive gives
+exactly one of `amplitude_over_d` and `Gamma`; the other follows from
+Gamma = a (2 pi f)^2 / g.
 """
-from simcore.dem import DEMParams, DEMSimulation, Drive, Integrator, Material, Pour, Record
-from simcore.dem import params as P
+import math
 
+import numpy as np
+
+from simcore import mc
+from simcore.dem import DEMParams, DEMSimulation, Drive, Integrator, Material, Pour, Record
+from simcore.observables import ObservationParams
+
+from analysis.config.scene import SceneError
+from analysis.store.realization import final_positions
+
+REFERENCE_N = 3456
+REFERENCE_CHECK_INTERVAL = 1_000_000     # steps, for N = 3456 (about 289 per particle)
+DEFAULT_MAX_STEPS_PER_PARTICLE = 50_000  # the schema's "default 50000 per particle" (it depends on N)
+
+
+# --- both models ---------------------------------------------------------------
+
+def profile_top(scene):
+    top = scene["observe"]["profile_top"]
+    if top == "auto":
+        area = scene["box"]["lx"] * scene["box"]["lz"]
+        top = math.ceil(scene["n_particles"] * math.pi / 6 / (area * 0.45) + 4.0)
+    return float(top)
+
+
+def observation_params(scene):
+    ob = scene["observe"]
+    return ObservationParams(lx=float(scene["box"]["lx"]), lz=float(scene["box"]["lz"]),
+                             margin=ob["margin"], y_lo=ob["y_lo"], bin_width=ob["bin_width"],
+                             profile_top=profile_top(scene), contact_cutoff=ob["contact_cutoff"])
+
+
+def initial_positions_from_file(path, n):
+    """Final positions (units of d) of a realization file, for initial.state = file."""
+    try:
+        pos = final_positions(path)
+    except FileNotFoundError:
+        raise SceneError(f"initial.path: file not found: {path}") from None
+    except KeyError:
+        raise SceneError(f"initial.path: {path} has no 'position' variable") from None
+    if pos.shape != (n, 3):
+        raise SceneError(f"initial.path: {path} holds {pos.shape[0]} spheres, the scene asks for {n}")
+    return pos
+
+
+def build_simulation(scene):
+    """A simcore simulation object for a validated scene."""
+    return build_mc(scene) if scene["model"] == "mc" else build_dem(scene)
+
+
+# --- MC ------------------------------------------------------------------------
+
+def settle_counts(scene):
+    """(check_interval, max_steps) in steps, resolving the per-particle forms."""
+    n = scene["n_particles"]
+    st = scene["settle"]
+    if "check_interval" in st:
+        check = st["check_interval"]
+    elif "check_interval_per_particle" in st:
+        check = st["check_interval_per_particle"] * n
+    else:
+        check = REFERENCE_CHECK_INTERVAL * n / REFERENCE_N
+    if "max_steps" in st:
+        budget = st["max_steps"]
+    else:
+        budget = st.get("max_steps_per_particle", DEFAULT_MAX_STEPS_PER_PARTICLE) * n
+    return max(1, int(round(check))), max(1, int(round(budget)))
+
+
+def settle_params(scene) -> mc.SettleParams:
+    """The SettleParams of a validated MC scene (per-particle counts resolved)."""
+    check, budget = settle_counts(scene)
+    st = {k: v for k, v in scene["settle"].items()
+          if k not in ("check_interval_per_particle", "max_steps_per_particle")}
+    st.update(check_interval=check, max_steps=budget)
+    try:
+        return mc.SettleParams(**st)
+    except ValueError as exc:
+        raise SceneError(f"settle: {exc}") from None
+
+
+def build_mc(scene) -> mc.MCSimulation:
+    settle = settle_params(scene)
+    tap = scene["tap"]
+    ini = scene["initial"]
+    positions = None
+    if ini["state"] == "file":
+        positions = initial_positions_from_file(ini["path"], scene["n_particles"])
+        dmin, ymin = mc.overlap_report(np.array(positions), scene["box"]["lx"], scene["box"]["lz"])
+        if dmin < 1.0 - 1e-9 or ymin < 0.5 - 1e-9:
+            raise SceneError(f"initial.path: {ini['path']} has overlapping spheres (closest centres "
+                             f"{dmin:.6f} d, lowest centre {ymin:.6f} d; hard spheres need >= 1 d and >= 0.5 d)")
+    return mc.MCSimulation(
+        n=scene["n_particles"], obs=observation_params(scene), settle=settle,
+        tap=mc.TapParams(mode=tap["mode"], gamma=tap.get("gamma"), lam=tap.get("lam"),
+                         match_gamma=tap.get("match_gamma")),
+        initial=mc.InitialParams(state=ini["state"], fill_fraction=ini["fill_fraction"],
+                                 pour_delta0=scene["pour"]["delta0"], settle=ini["settle"],
+                                 positions=positions))
+
+
+# --- DEM -----------------------------------------------------------------------
 
 def _material(m):
-    return Material(diameter=float(m.get("diameter", 0.02)), density=float(m.get("density", 1200.0)),
-                    restitution=float(m.get("restitution", 0.9)), friction=float(m.get("friction", 0.1)),
-                    k1=float(m.get("k1", 1.0e6)), k0_over_k1=float(m.get("k0_over_k1", 0.8)))
+    return Material(diameter=float(m["diameter"]), density=float(m["density"]),
+                    restitution=float(m["restitution"]), friction=float(m["friction"]),
+                    k1=float(m["k1"]), k0_over_k1=float(m["k0_over_k1"]))
 
 
 def _drive(dr, diameter, g):
-    f = float(dr.get("frequency", 7.5))
+    f = float(dr["frequency"])
     if dr.get("amplitude_over_d") is not None:
         a = float(dr["amplitude_over_d"]) * diameter
-    elif dr.get("Gamma") is not None:
-        a = Drive.amplitude_from_gamma(float(dr["Gamma"]), f, g)
     else:
-        raise ValueError("drive: give exactly one of drive.amplitude_over_d and drive.Gamma")
-    thr = dr.get("relax_ke_threshold")
-    return Drive(mode=dr.get("mode", "tap"), frequency=f, amplitude=a, duration=dr.get("duration"),
-                 relax_time=float(dr.get("relax_time", 0.5)),
+        a = Drive.amplitude_from_gamma(float(dr["Gamma"]), f, g)
+    thr = dr["relax_ke_threshold"]
+    return Drive(mode=dr["mode"], frequency=f, amplitude=a, duration=dr["duration"],
+                 relax_time=float(dr["relax_time"]),
                  relax_ke_threshold=None if thr is None else float(thr),
-                 relax_max=float(dr.get("relax_max", 2.0)))
+                 relax_max=float(dr["relax_max"]))
 
 
 def _integrator(ig):
-    dt = ig.get("dt", "auto")
-    return Integrator(dt=None if dt in (None, "auto") else float(dt),
-                      steps_per_collision=float(ig.get("steps_per_collision", P.DEFAULT_STEPS_PER_COLLISION)),
-                      force_dt=bool(ig.get("force_dt", False)),
-                      skin=float(ig.get("skin", P.DEFAULT_SKIN)),
-                      overlap_limit=float(ig.get("overlap_limit", P.DEFAULT_OVERLAP_LIMIT)),
-                      energy_growth=float(ig.get("energy_growth", P.DEFAULT_ENERGY_GROWTH)),
-                      check_interval=int(ig.get("check_interval", P.DEFAULT_CHECK_INTERVAL)))
+    dt = ig["dt"]
+    return Integrator(dt=None if dt == "auto" else float(dt),
+                      steps_per_collision=float(ig["steps_per_collision"]),
+                      force_dt=bool(ig["force_dt"]), skin=float(ig["skin"]),
+                      overlap_limit=float(ig["overlap_limit"]), energy_growth=float(ig["energy_growth"]),
+                      check_interval=int(ig["check_interval"]))
 
 
 def dem_params(scene: dict) -> DEMParams:
-    mat = _material(scene.get("material", {}))
-    g = float(scene.get("gravity", 9.81))
-    ini = scene.get("initial", {})
-    pour = scene.get("pour", {})
-    rec = scene.get("record", {})
-    state = ini.get("state", "poured")
+    """The DEMParams of a validated DEM scene."""
+    mat = _material(scene["material"])
+    g = float(scene["gravity"])
+    ini, pour, rec = scene["initial"], scene["pour"], scene["record"]
+    state = ini["state"]
     return DEMParams(
         n=int(scene["n_particles"]), lx=float(scene["box"]["lx"]), lz=float(scene["box"]["lz"]),
-        material=mat, gravity=g, integrator=_integrator(scene.get("integrator", {})),
-        drive=_drive(scene.get("drive", {}), mat.diameter, g),
-        pour=Pour(fill_fraction=float(ini.get("fill_fraction", 0.3)),
-                  ke_threshold=float(pour.get("ke_threshold") or P.DEFAULT_POUR_KE),
-                  max_time=float(pour.get("max_time") or P.DEFAULT_POUR_MAX_TIME)),
-        record=Record(nu_time_series=bool(rec.get("nu_time_series", False)),
-                      series_interval=float(rec.get("series_interval", 0.01))),
+        material=mat, gravity=g, integrator=_integrator(scene["integrator"]),
+        drive=_drive(scene["drive"], mat.diameter, g),
+        pour=Pour(fill_fraction=float(ini["fill_fraction"]), ke_threshold=float(pour["ke_threshold"]),
+                  max_time=float(pour["max_time"])),
+        record=Record(nu_time_series=bool(rec["nu_time_series"]), series_interval=float(rec["series_interval"])),
         initial="given" if state == "file" else state,
-        settle_initial=bool(ini.get("settle", False)) if state == "file" else True)
+        settle_initial=bool(ini["settle"]) if state == "file" else True)
 
 
-def build_dem(scene: dict, seed: int = None) -> DEMSimulation:
+def build_dem(scene: dict) -> DEMSimulation:
     """The DEM simulation of a validated scene.  The seed enters only through the
-    random streams the runner passes to prepare() (the pour placement), so it is
-    accepted here for symmetry and not used."""
+    random streams the runner passes to prepare() (the pour placement)."""
     params = dem_params(scene)
     positions = None
     if params.initial == "given":
-        from analysis.config.scene import initial_positions_from_file
         positions = initial_positions_from_file(scene["initial"]["path"], params.n)
-    obs = None
-    if "observe" in scene:
-        from analysis.config.scene import observation_params
-        obs = observation_params(scene)
-    return DEMSimulation(params, positions_in_d=positions, observation=obs)
+    return DEMSimulation(params, positions_in_d=positions, observation=observation_params(scene))

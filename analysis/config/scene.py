@@ -3,16 +3,15 @@
 A scene is validated against analysis/config/schemas/scene.schema.yaml (unknown keys
 and bad values fail at once, naming the key), its defaults are filled in, and
 checks the schema cannot express (a crystal that must tile the box, a step
-size wider than the box, ...) follow.  `build_simulation` turns a validated
-scene into a simcore simulation object.
+size wider than the box, ...) follow.  The schema is the one source of
+defaults, model-specific ones included (its `allOf` branches).
+`analysis.config.build` turns a validated scene into a simulation.
 """
 import copy
-import math
 import re
 from importlib import resources
 
 import jsonschema
-import numpy as np
 import yaml
 
 from simcore.box import Box
@@ -20,9 +19,6 @@ from simcore.box import Box
 MODEL_SECTIONS = {"mc": ("tap", "settle", "pour"),
                   "dem": ("material", "drive", "integrator", "record", "pour")}
 MODEL_ONLY = {"mc": ("tap", "settle"), "dem": ("material", "gravity", "drive", "integrator", "record")}
-REFERENCE_N = 3456
-REFERENCE_CHECK_INTERVAL = 1_000_000     # steps, for N = 3456 (about 289 per particle)
-DEFAULT_MAX_STEPS_PER_PARTICLE = 50_000
 
 
 class _Loader(yaml.SafeLoader):
@@ -109,16 +105,11 @@ def validate(scene: dict) -> dict:
                                      f"this scene has model '{model}'")
     for section in MODEL_SECTIONS.get(model, ()):
         scene.setdefault(section, {})
-    if model == "dem":
-        scene.setdefault("gravity", 9.81)
     errors = sorted(_validator_with_defaults().iter_errors(scene), key=lambda e: list(e.absolute_path))
     if errors:
         lines = [f"  {_key_of(e)}: {e.message}" for e in errors]
         raise SceneError("invalid scene:\n" + "\n".join(lines))
     _check_semantics(scene)
-    pour_defaults = {"mc": {"delta0": 0.5}, "dem": {"ke_threshold": 1.0e-8, "max_time": 10.0}}[model]
-    for key, value in pour_defaults.items():
-        scene["pour"].setdefault(key, value)
     return scene
 
 
@@ -163,7 +154,7 @@ def _check_semantics(scene):
             if st[key] > half_box:
                 raise SceneError(f"settle.{key} = {st[key]} exceeds half the box width ({half_box} d): "
                                  "a trial move could wrap more than once")
-        if scene["pour"].get("delta0", 0.5) > half_box:
+        if scene["pour"]["delta0"] > half_box:
             raise SceneError(f"pour.delta0 = {scene['pour']['delta0']} exceeds half the box width ({half_box} d)")
         if st["delta_min"] > st["delta0"]:
             raise SceneError(f"settle.delta_min = {st['delta_min']} exceeds settle.delta0 = {st['delta0']}")
@@ -181,83 +172,3 @@ def _check_semantics(scene):
             raise SceneError("drive.duration: required for drive.mode 'vibration'")
         if "delta0" in scene["pour"]:
             raise SceneError("pour.delta0: MC only")
-
-
-def settle_counts(scene):
-    """(check_interval, max_steps) in steps, resolving the per-particle forms."""
-    n = scene["n_particles"]
-    st = scene["settle"]
-    if "check_interval" in st:
-        check = st["check_interval"]
-    elif "check_interval_per_particle" in st:
-        check = st["check_interval_per_particle"] * n
-    else:
-        check = REFERENCE_CHECK_INTERVAL * n / REFERENCE_N
-    if "max_steps" in st:
-        budget = st["max_steps"]
-    else:
-        budget = st.get("max_steps_per_particle", DEFAULT_MAX_STEPS_PER_PARTICLE) * n
-    return max(1, int(round(check))), max(1, int(round(budget)))
-
-
-def profile_top(scene):
-    top = scene["observe"]["profile_top"]
-    if top == "auto":
-        area = scene["box"]["lx"] * scene["box"]["lz"]
-        top = math.ceil(scene["n_particles"] * math.pi / 6 / (area * 0.45) + 4.0)
-    return float(top)
-
-
-def observation_params(scene):
-    from simcore.observables import ObservationParams
-    ob = scene["observe"]
-    return ObservationParams(lx=float(scene["box"]["lx"]), lz=float(scene["box"]["lz"]),
-                             margin=ob["margin"], y_lo=ob["y_lo"], bin_width=ob["bin_width"],
-                             profile_top=profile_top(scene), contact_cutoff=ob["contact_cutoff"])
-
-
-def initial_positions_from_file(path, n):
-    """Final positions (units of d) of a realization file, for initial.state = file."""
-    import xarray as xr
-    try:
-        with xr.open_dataset(path) as ds:
-            pos = np.array(ds["position"].values, dtype=np.float64)
-    except FileNotFoundError:
-        raise SceneError(f"initial.path: file not found: {path}") from None
-    except KeyError:
-        raise SceneError(f"initial.path: {path} has no 'position' variable") from None
-    if pos.shape != (n, 3):
-        raise SceneError(f"initial.path: {path} holds {pos.shape[0]} spheres, the scene asks for {n}")
-    return pos
-
-
-def build_simulation(scene):
-    """A simcore simulation object for a validated scene."""
-    if scene["model"] == "mc":
-        from simcore import mc
-        check, budget = settle_counts(scene)
-        st = {k: v for k, v in scene["settle"].items()
-              if k not in ("check_interval_per_particle", "max_steps_per_particle")}
-        st.update(check_interval=check, max_steps=budget)
-        try:
-            settle = mc.SettleParams(**st)
-        except ValueError as exc:
-            raise SceneError(f"settle: {exc}") from None
-        tap = scene["tap"]
-        ini = scene["initial"]
-        positions = None
-        if ini["state"] == "file":
-            positions = initial_positions_from_file(ini["path"], scene["n_particles"])
-            dmin, ymin = mc.overlap_report(np.array(positions), scene["box"]["lx"], scene["box"]["lz"])
-            if dmin < 1.0 - 1e-9 or ymin < 0.5 - 1e-9:
-                raise SceneError(f"initial.path: {ini['path']} has overlapping spheres (closest centres "
-                                 f"{dmin:.6f} d, lowest centre {ymin:.6f} d; hard spheres need >= 1 d and >= 0.5 d)")
-        return mc.MCSimulation(
-            n=scene["n_particles"], obs=observation_params(scene), settle=settle,
-            tap=mc.TapParams(mode=tap["mode"], gamma=tap.get("gamma"), lam=tap.get("lam"),
-                             match_gamma=tap.get("match_gamma")),
-            initial=mc.InitialParams(state=ini["state"], fill_fraction=ini["fill_fraction"],
-                                     pour_delta0=scene["pour"]["delta0"], settle=ini["settle"],
-                                     positions=positions))
-    from analysis.config.build import build_dem
-    return build_dem(scene)

@@ -18,7 +18,8 @@ from simcore.observables import observe
 from simcore.rng import stage_rng
 
 from analysis.store import realization
-from analysis.config.scene import SceneError, build_simulation, observation_params
+from analysis.config.build import build_simulation, observation_params
+from analysis.config.scene import SceneError
 
 
 def partial_path(out):

@@ -17,9 +17,9 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from analysis.stats.fits import nu_infinity_against_intensity
+from simcore.dem.params import STANDARD_GRAVITY as G
 
-G = 9.81  # m/s^2, as in SPEC
+from analysis.stats.fits import nu_infinity_against_intensity
 
 
 def improvement(nu_inf, nu_inf_err, nu0, nu0_err, cov=0.0):

@@ -178,6 +178,13 @@ def copy_atomic(src, dst):
             tmp.unlink()
 
 
+def final_positions(path):
+    """The final sphere centres (N, 3), in d, of a realization file.
+    Raises FileNotFoundError, or KeyError when the file holds no positions."""
+    with xr.open_dataset(path) as ds:
+        return np.array(ds["position"].values, dtype=np.float64)
+
+
 def read_for_resume(path):
     """(scene, seed, records, snapshots, checkpoint) from a realization file."""
     with xr.open_dataset(path, engine="netcdf4") as ds:

@@ -259,7 +259,7 @@ def dem_bed(scene, n_values, seeds=(0, 1, 2), taps=2, n_pour=25):
     """Tapped-bed work-precision.  Each seed is poured once (at n_pour); every n then
     taps that same poured bed `taps` times.  Returns nu, floor load, largest overlap and
     wall time per (seed, n), their deviation from the finest n, and the seed spread."""
-    from analysis.config.scene import observation_params
+    from analysis.config.build import observation_params
     n_values = np.asarray(sorted(set(int(v) for v in n_values)))
     obs = observation_params(scene)
     nu = np.full((len(seeds), n_values.size), np.nan)
@@ -312,7 +312,7 @@ def dem_bed(scene, n_values, seeds=(0, 1, 2), taps=2, n_pour=25):
         attrs={"title": "DEM tapped bed: deviation from the finest dt against wall time",
                "n_particles": scene["n_particles"], "lx": scene["box"]["lx"], "lz": scene["box"]["lz"],
                "taps": taps, "n_pour": n_pour, "n_ref": int(n_values[-1]),
-               "k1": scene["material"].get("k1", 1e6), "friction": scene["material"].get("friction", 0.1),
+               "k1": scene["material"]["k1"], "friction": scene["material"]["friction"],
                "note": "a tapped bed is chaotic: one realization's nu at two dt differs by up to the "
                        "ensemble spread; the dt bias that matters is the mean over seeds (nu_bias)"})
     return ds
@@ -325,12 +325,8 @@ REFERENCE_CRITERION = {"tolerance": 1e-3, "check_interval_per_particle": 1e6 / 3
 
 def mc_scene_parts(scene):
     """(n, observation params, base SettleParams, pour delta0, gamma) of a validated MC lift scene."""
-    from analysis.config.scene import observation_params, settle_counts
-    check, budget = settle_counts(scene)
-    st = {k: v for k, v in scene["settle"].items()
-          if k not in ("check_interval_per_particle", "max_steps_per_particle")}
-    st.update(check_interval=check, max_steps=budget)
-    return (scene["n_particles"], observation_params(scene), mc.SettleParams(**st),
+    from analysis.config.build import observation_params, settle_params
+    return (scene["n_particles"], observation_params(scene), settle_params(scene),
             scene["pour"]["delta0"], scene["tap"]["gamma"])
 
 

@@ -8,7 +8,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional
 
-# Defaults (documented in docs/MODELS.md, section DEM).
+# Defaults (documented in docs/MODELS.md, section DEM).  A scene's defaults are those of
+# analysis/config/schemas/scene.schema.yaml; tests/test_layout.py checks that they agree with these.
+STANDARD_GRAVITY = 9.81              # m/s^2 (SPEC)
 DEFAULT_STEPS_PER_COLLISION = 25.0   # dt = t_c / n
 DEFAULT_SKIN = 0.1                   # neighbour-list skin, in d (a settled bed lists 4.1 partners per sphere,
                                      # 2.7 touching; 0.2 lists 4.8 and runs 5-17 % slower at rest)
@@ -148,7 +150,7 @@ class DEMParams:
     lx: float                                # in d
     lz: float                                # in d
     material: Material = field(default_factory=Material)
-    gravity: float = 9.81
+    gravity: float = STANDARD_GRAVITY
     integrator: Integrator = field(default_factory=Integrator)
     drive: Drive = field(default_factory=Drive)
     pour: Pour = field(default_factory=Pour)

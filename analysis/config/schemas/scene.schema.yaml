@@ -88,7 +88,7 @@ properties:
       friction: {type: number, minimum: 0, default: 0.1}
       k1: {type: number, exclusiveMinimum: 0, default: 1.0e+6, description: "loading stiffness, N/m (1e6: tap overlaps below 0.4 % d at Gamma = 2)"}
       k0_over_k1: {type: number, exclusiveMinimum: 0, default: 0.8}
-  gravity: {type: number, minimum: 0, description: "m/s^2 (DEM; 9.81 when absent)"}
+  gravity: {type: number, minimum: 0, description: "m/s^2 (DEM; default below, with the DEM defaults)"}
   drive:
     type: object
     additionalProperties: false
@@ -119,10 +119,16 @@ properties:
     properties:
       nu_time_series: {type: boolean, default: false}
       series_interval: {type: number, exclusiveMinimum: 0, default: 0.01, description: "s"}
+# model-specific defaults live in the branches below (filled only for that model)
 allOf:
   - if: {properties: {model: {const: mc}}}
     then:
       required: [tap]
+      properties:
+        pour: {properties: {delta0: {default: 0.5}}}
   - if: {properties: {model: {const: dem}}}
     then:
       required: [drive]
+      properties:
+        gravity: {default: 9.81}
+        pour: {properties: {ke_threshold: {default: 1.0e-8}, max_time: {default: 10.0}}}

@@ -1,0 +1,33 @@
+"""The package's structure holds what it promises: one source of each default."""
+import dataclasses
+
+from analysis.config.scene import _schema
+from simcore.dem import Drive, Integrator, Material, Pour, Record
+from simcore.dem.params import STANDARD_GRAVITY
+
+
+def _defaults(section):
+    return {k: v["default"] for k, v in _schema()["properties"][section]["properties"].items() if "default" in v}
+
+
+def _dem_branch():
+    (branch,) = [b["then"] for b in _schema()["allOf"] if b["if"]["properties"]["model"]["const"] == "dem"]
+    return branch["properties"]
+
+
+def test_the_scene_schema_and_the_dem_records_agree_on_every_default():
+    """A scene's defaults come from the schema; simcore's records state their own for direct
+    use.  They must be the same numbers."""
+    records = {"material": Material(), "integrator": Integrator(), "record": Record()}
+    for section, record in records.items():
+        for key, value in _defaults(section).items():
+            expected = None if (section, key) == ("integrator", "dt") else value   # "auto" = None
+            assert getattr(record, key) == expected, (section, key)
+    drive = Drive()
+    for key, value in _defaults("drive").items():
+        assert getattr(drive, key) == value, ("drive", key)
+    pour = {k: v["default"] for k, v in _dem_branch()["pour"]["properties"].items()}
+    assert pour == {"ke_threshold": Pour().ke_threshold, "max_time": Pour().max_time}
+    assert _defaults("initial")["fill_fraction"] == Pour().fill_fraction
+    assert _dem_branch()["gravity"]["default"] == STANDARD_GRAVITY
+    assert {f.name for f in dataclasses.fields(Material)} == set(_defaults("material"))
