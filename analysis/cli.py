@@ -75,7 +75,7 @@ def _pull(args):
     from analysis.store.catalog import Catalog
     from analysis.stats.ensemble import pull
     ds = pull(Catalog(args.db), args.sweep, _where(args.where))
-    from analysis.store.realization import write_atomic
+    from analysis.store.files import write_atomic
     write_atomic(ds, args.out)
     dims = ", ".join(f"{k}={v}" for k, v in ds.sizes.items())
     print(f"{args.out}: {dims}")

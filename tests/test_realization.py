@@ -49,7 +49,7 @@ def test_the_file_holds_every_observable_and_diagnostic(tmp_path):
         assert np.all(ds["wall_time"].values > 0)
         assert np.all(ds["n_bar"].sum("y").values + ds["n_bar_outside"].values == pytest.approx(1.0))
         assert list(ds["snapshot"].values) == [0]
-    assert not list(tmp_path.glob(".*.tmp")) and not list(tmp_path.glob("*.partial.nc"))
+    assert not list(tmp_path.glob(".*.tmp*")) and not list(tmp_path.glob("*.partial.nc"))
 
 
 def test_same_seed_same_file_and_another_seed_differs(tmp_path):

@@ -1,4 +1,4 @@
-"""Figures, each drawn only from its figure-ready dataset (analysis/products.py).
+"""Figures, each drawn only from its figure-ready dataset (analysis/present/products.py).
 
 Axes carry symbols and units; every quantity with an error has error bars or a band.
 """
@@ -9,6 +9,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from analysis.stats.ensemble import point_label, swept_points  # noqa: E402
+from analysis.store.files import atomic  # noqa: E402
 
 SYMBOLS = {"gamma": "γ", "Gamma": "Γ", "lam": "λ", "match_gamma": "γ (matched)", "friction": "μ",
            "frequency": "f", "amplitude_over_d": "a/d", "restitution": "e", "n_particles": "N", "point": ""}
@@ -22,7 +23,7 @@ def _points(ds, swept):
 
 def _save(fig, path):
     fig.tight_layout()
-    fig.savefig(path, dpi=150)
+    atomic(path, lambda tmp: fig.savefig(tmp, dpi=150))
     plt.close(fig)
 
 

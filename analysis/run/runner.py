@@ -18,6 +18,7 @@ from simcore.observables import observe
 from simcore.rng import stage_rng
 
 from analysis.store import realization
+from analysis.store.files import copy_atomic, write_atomic
 from analysis.config.build import build_simulation, observation_params
 from analysis.config.scene import SceneError
 
@@ -87,18 +88,18 @@ class Realization:
                 diag = self.sim.tap(k, stage_rng(self.seed, k))
             except Exception:
                 # keep every completed tap: the state before the failing one goes to the partial file
-                realization.write_atomic(self.dataset(before), part)
+                write_atomic(self.dataset(before), part)
                 raise
             self._record(k, diag, time.perf_counter() - t0)
             if bar:
                 bar.update(1)
                 bar.set_postfix(nu=f"{self.records[-1]['nu']:.4f}")
             if time.perf_counter() - last_save > checkpoint_seconds and k < self.taps:
-                realization.write_atomic(self.dataset(), part)
+                write_atomic(self.dataset(), part)
                 last_save = time.perf_counter()
         if bar:
             bar.close()
-        realization.write_atomic(self.dataset(), self.out)
+        write_atomic(self.dataset(), self.out)
         if part.exists():
             part.unlink()
         return self.records
@@ -123,7 +124,7 @@ def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_sec
         r.resume_from(max(sources, key=_taps_in))
     records = r.run(progress=progress, checkpoint_seconds=checkpoint_seconds)
     if checkpoint is not None:
-        realization.copy_atomic(out, checkpoint)
+        copy_atomic(out, checkpoint)
     return records
 
 

@@ -9,12 +9,11 @@ code and library versions are recorded.
 The file is its own checkpoint: variables named `checkpoint__<name>` hold what
 the model needs to continue (for MC the positions, for DEM also velocities and
 contact history), so `--resume` continues from it bit for bit.  Files are
-written under a temporary name and renamed, so a killed job never leaves a
+written atomically (analysis.store.files), so a killed job never leaves a
 file that looks complete; `status` says "complete" only when all requested
 taps are in.
 """
 import functools
-import os
 import platform
 import subprocess
 from pathlib import Path
@@ -150,32 +149,6 @@ def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpo
     if cost:
         attrs.update({f"cost.{k}": v for k, v in cost.items()})
     return xr.Dataset(data, coords=coords, attrs=attrs)
-
-
-def write_atomic(ds: xr.Dataset, path):
-    """Write under a temporary name in the same folder, then rename over `path`."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
-
-def copy_atomic(src, dst):
-    import shutil
-    dst = Path(dst)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
-    try:
-        shutil.copyfile(src, tmp)
-        os.replace(tmp, dst)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def final_positions(path):

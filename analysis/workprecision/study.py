@@ -748,22 +748,11 @@ def summary(res):
 def write_outputs(res, outdir):
     """Write every table (netCDF + CSV) and figure under outdir, then summary.yaml; each
     file under a temporary name first, so an interrupted run leaves nothing that looks complete."""
-    import os
     from pathlib import Path
     import yaml
-    from analysis.store.realization import write_atomic
+    from analysis.store.files import atomic, write_atomic, write_text_atomic
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-
-    def atomic(path, write):
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
-        try:
-            write(tmp)
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-
     for name in TABLES:
         write_atomic(res[name], outdir / f"{name}.nc")
         atomic(outdir / f"{name}.csv", lambda p, ds=res[name]: to_csv(ds, p))
@@ -772,4 +761,4 @@ def write_outputs(res, outdir):
     atomic(outdir / "dem_bed.png", lambda p: plot_bed(res["dem_bed"], p))
     atomic(outdir / "mc.png", lambda p: plot_mc(res["mc_settling"], res["mc_step_rule"], res["mc_ensemble"], p))
     text = yaml.safe_dump(summary(res), sort_keys=False)
-    atomic(outdir / "summary.yaml", lambda p: Path(p).write_text(text))
+    write_text_atomic(outdir / "summary.yaml", text)

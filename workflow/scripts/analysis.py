@@ -7,7 +7,7 @@ import xarray as xr
 from analysis.store.catalog import Catalog
 from analysis.present.figures import draw
 from analysis.present.products import product
-from analysis.store.realization import write_atomic
+from analysis.store.files import write_atomic
 
 kind, sweep = snakemake.wildcards.kind, snakemake.wildcards.sweep
 with xr.open_dataset(snakemake.input.ensemble) as ens:

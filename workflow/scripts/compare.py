@@ -7,7 +7,7 @@ import xarray as xr
 from analysis.store.catalog import Catalog
 from analysis.present.figures import comparison as draw_comparison
 from analysis.present.products import comparison
-from analysis.store.realization import write_atomic
+from analysis.store.files import write_atomic
 
 datasets = {}
 for name, path in zip(snakemake.params.sweeps, snakemake.input):
