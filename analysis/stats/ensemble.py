@@ -84,6 +84,21 @@ def cube(files, params: pd.DataFrame):
     return open_cube(files, records(params))
 
 
+def standard_error(sigma, count):
+    """The standard error of the mean over seeds, sigma / sqrt(M - 1), NaN where M < 2
+    (SPEC "Ensembles"; sigma the population standard deviation of M seeds).  The one
+    place it is computed; for xarray and numpy operands alike."""
+    if isinstance(count, (xr.DataArray, xr.Dataset)):
+        return sigma / np.sqrt((count - 1).where(count > 1))
+    return sigma / np.sqrt(np.where(count > 1, count - 1, np.nan))
+
+
+def seed_statistics(da: xr.DataArray):
+    """(mean, sigma, stderr) over `seed`, NaN-aware: M is the number of seeds with a finite value."""
+    sigma = da.std("seed", ddof=0)
+    return da.mean("seed"), sigma, standard_error(sigma, da.count("seed"))
+
+
 def summarize(ds: xr.Dataset, variables=("nu", "coordination", "height", "nu_global")):
     """Mean, population sigma and standard error over `seed` of per-tap variables."""
     out = xr.Dataset(coords={k: v for k, v in ds.coords.items() if "seed" not in v.dims})
@@ -92,12 +107,10 @@ def summarize(ds: xr.Dataset, variables=("nu", "coordination", "height", "nu_glo
         if v not in ds:
             continue
         units = ds[v].attrs.get("units", "1")
-        mean = ds[v].mean("seed")
-        sigma = ds[v].std("seed", ddof=0)
-        count = ds[v].count("seed")
+        mean, sigma, stderr = seed_statistics(ds[v])
         out[f"{v}_mean"] = mean.assign_attrs(units=units, long_name=f"ensemble mean of {v}")
         out[f"{v}_sigma"] = sigma.assign_attrs(units=units, long_name=f"population standard deviation of {v} over seeds")
-        out[f"{v}_stderr"] = (sigma / np.sqrt((count - 1).where(count > 1))).assign_attrs(
+        out[f"{v}_stderr"] = stderr.assign_attrs(
             units=units, long_name=f"standard error of the mean of {v}")
     out["n_realizations"] = ds["nu"].count("seed").assign_attrs(long_name="realizations with this tap")
     out["steady"] = (out["nu_sigma"] < STEADY_SIGMA).assign_attrs(

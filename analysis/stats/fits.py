@@ -47,6 +47,8 @@ import numpy as np
 import xarray as xr
 from scipy.optimize import curve_fit, minimize_scalar
 
+from analysis.stats.ensemble import standard_error
+
 MODELS = ("kww", "inverse_log")
 PARAMS = {"kww": ("nu_inf", "tau", "beta"), "inverse_log": ("nu_inf", "B", "tau")}
 PARAM_ATTRS = {
@@ -482,8 +484,8 @@ def nu_infinity_against_intensity(summary: xr.Dataset, fits: xr.Dataset, dim, n_
     steady_mean = window["nu_mean"].mean("tap")
     if cube is not None:
         per_seed = cube["nu"].isel(tap=slice(cube.sizes["tap"] - n_final, cube.sizes["tap"])).mean("tap")
-        m = cube.sizes["seed"]
-        steady_err = per_seed.std("seed", ddof=0) / np.sqrt(max(m - 1, 1))
+        # M counts every seed of the cube, and one seed gives error 0 rather than NaN (as always here)
+        steady_err = standard_error(per_seed.std("seed", ddof=0), max(cube.sizes["seed"], 2))
         steady_mean = per_seed.mean("seed")
     else:
         steady_err = window["nu_stderr"].mean("tap")
@@ -655,8 +657,7 @@ def bootstrap_fit(n, nu_per_seed, model="kww", n_boot=100, seed=0, **kw):
     for _ in range(int(n_boot)):
         pick = x[rng.integers(0, m, m)]
         mean = np.nanmean(pick, axis=0)
-        cnt = np.sum(np.isfinite(pick), axis=0)
-        se = np.nanstd(pick, axis=0) / np.sqrt(np.where(cnt > 1, cnt - 1, np.nan))
+        se = standard_error(np.nanstd(pick, axis=0), np.sum(np.isfinite(pick), axis=0))
         if not np.any(np.isfinite(se[1:]) & (se[1:] > 0)):
             continue
         r = fit_law(model, n, mean, se, **kw)

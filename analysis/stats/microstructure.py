@@ -15,19 +15,12 @@ import numpy as np
 import xarray as xr
 from scipy.optimize import minimize_scalar
 
+from analysis.stats.ensemble import seed_statistics
+
 PROFILE_ATTRS = {
     "nu_profile": ("1", "solids fraction in the bin"),
     "n_bar": ("1", "fraction of all sphere centres in the bin"),
 }
-
-
-def seed_statistics(da: xr.DataArray):
-    """(mean, sigma, stderr) over `seed`, NaN-aware; stderr = sigma/sqrt(M-1), NaN for M < 2."""
-    m = da.count("seed")
-    mean = da.mean("seed")
-    sigma = da.std("seed", ddof=0)
-    stderr = (sigma / np.sqrt((m - 1).where(m > 1))).where(m > 1)
-    return mean, sigma, stderr
 
 
 def _stats_dataset(cube, variables, attrs_table, taps=None):

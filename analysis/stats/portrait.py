@@ -19,6 +19,7 @@ import xarray as xr
 
 from simcore.dem.params import STANDARD_GRAVITY as G
 
+from analysis.stats.ensemble import seed_statistics
 from analysis.stats.fits import nu_infinity_against_intensity
 
 
@@ -34,9 +35,8 @@ def _final_window_per_seed(cube, n_final):
     window = cube["nu"].isel(tap=slice(ntap - n_final, ntap)).mean("tap")
     nu0 = cube["nu"].sel(tap=0) if 0 in cube["tap"].values else cube["nu"].isel(tap=0)
     per_seed = ((window - nu0) / nu0).drop_vars("tap", errors="ignore")
-    m = per_seed.count("seed")
-    se = per_seed.std("seed", ddof=0) / np.sqrt((m - 1).where(m > 1))
-    return per_seed.mean("seed"), se
+    mean, _, se = seed_statistics(per_seed)
+    return mean, se
 
 
 def improvement_portrait(summary: xr.Dataset, dims, fits: xr.Dataset | None = None, n_final=10,
