@@ -84,6 +84,11 @@ def cube(files, params: pd.DataFrame):
     return open_cube(files, records(params))
 
 
+def initial_state(ds):
+    """The tap-0 slice of ds (the initial state), or its first tap when tap 0 is not in it."""
+    return ds.sel(tap=0) if 0 in ds["tap"].values else ds.isel(tap=0)
+
+
 def standard_error(sigma, count):
     """The standard error of the mean over seeds, sigma / sqrt(M - 1), NaN where M < 2
     (SPEC "Ensembles"; sigma the population standard deviation of M seeds).  The one

@@ -47,7 +47,7 @@ import numpy as np
 import xarray as xr
 from scipy.optimize import curve_fit, minimize_scalar
 
-from analysis.stats.ensemble import standard_error
+from analysis.stats.ensemble import initial_state, standard_error
 
 MODELS = ("kww", "inverse_log")
 PARAMS = {"kww": ("nu_inf", "tau", "beta"), "inverse_log": ("nu_inf", "B", "tau")}
@@ -498,7 +498,7 @@ def nu_infinity_against_intensity(summary: xr.Dataset, fits: xr.Dataset, dim, n_
     src = np.where(steady.values, "steady",
                    np.where(has_fit.values, np.where(ident.values, "fit", "fit_unidentifiable"), "none"))
     reliable = steady | (has_fit & ident)
-    tap0 = summary.sel(tap=0) if 0 in summary["tap"].values else summary.isel(tap=0)
+    tap0 = initial_state(summary)
     dims = list(steady.dims)
     coords = {d: steady[d] for d in dims}
     ds = xr.Dataset(coords=coords)

@@ -19,7 +19,7 @@ import xarray as xr
 
 from simcore.dem.params import STANDARD_GRAVITY as G
 
-from analysis.stats.ensemble import seed_statistics
+from analysis.stats.ensemble import initial_state, seed_statistics
 from analysis.stats.fits import nu_infinity_against_intensity
 
 
@@ -33,7 +33,7 @@ def improvement(nu_inf, nu_inf_err, nu0, nu0_err, cov=0.0):
 def _final_window_per_seed(cube, n_final):
     ntap = cube.sizes["tap"]
     window = cube["nu"].isel(tap=slice(ntap - n_final, ntap)).mean("tap")
-    nu0 = cube["nu"].sel(tap=0) if 0 in cube["tap"].values else cube["nu"].isel(tap=0)
+    nu0 = initial_state(cube["nu"])
     per_seed = ((window - nu0) / nu0).drop_vars("tap", errors="ignore")
     mean, _, se = seed_statistics(per_seed)
     return mean, se
@@ -57,7 +57,7 @@ def improvement_portrait(summary: xr.Dataset, dims, fits: xr.Dataset | None = No
         ntap = summary.sizes["tap"]
         n_final = int(min(n_final, ntap))
         window = summary.isel(tap=slice(ntap - n_final, ntap))
-        tap0 = summary.sel(tap=0) if 0 in summary["tap"].values else summary.isel(tap=0)
+        tap0 = initial_state(summary)
         nu = xr.Dataset({
             "nu_inf": window["nu_mean"].mean("tap"),
             "nu_inf_err": window["nu_stderr"].mean("tap"),

@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.store.realization import code_version, flat_scene
+
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS realizations (
     path TEXT PRIMARY KEY, sweep TEXT, model TEXT, point TEXT, params TEXT, seed INTEGER,
@@ -43,16 +45,6 @@ def sha256(path):
 
 def _now():
     return time.strftime("%Y-%m-%dT%H:%M:%S%z")
-
-
-def _flat(scene, prefix=""):
-    out = {}
-    for k, v in scene.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
 
 
 def _json_default(v):
@@ -87,9 +79,8 @@ class Catalog:
         return (self.path.resolve().parent / key).resolve()
 
     def start(self, path, scene, seed, taps, sweep=None, swept=()):
-        flat = _flat({k: v for k, v in scene.items() if k not in ("seed", "taps")})
+        flat = flat_scene({k: v for k, v in scene.items() if k not in ("seed", "taps")})
         point = {k: flat.get(k) for k in swept}
-        from analysis.store.realization import code_version
         with closing(self._connect()) as db, db:
             db.execute("INSERT OR REPLACE INTO realizations (path, sweep, model, point, params, seed, "
                        "taps_requested, taps_done, status, reason, wall_time, code_version, checksum, updated) "
@@ -116,7 +107,6 @@ class Catalog:
                        (str(reason)[:2000], _now(), self._key(path)))
 
     def dataset(self, path, kind, sweep=None, n_inputs=0):
-        from analysis.store.realization import code_version
         with closing(self._connect()) as db, db:
             db.execute("INSERT OR REPLACE INTO datasets VALUES (?, ?, ?, ?, ?, ?, ?)",
                        (self._key(path), kind, sweep, int(n_inputs), sha256(path), code_version(), _now()))

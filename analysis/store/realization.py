@@ -67,13 +67,16 @@ def library_versions():
             "scipy": scipy.__version__, "xarray": xr.__version__, "netCDF4": netCDF4.__version__}
 
 
-def _flatten(d, prefix=""):
+def flat_scene(d, prefix=""):
+    """{dotted key: value} of a nested scene (`tap.gamma`), in the scene's order: the names
+    of the file's attributes and of the catalog's parameters."""
+    out = {}
     for k, v in d.items():
-        key = f"{prefix}{k}"
         if isinstance(v, dict):
-            yield from _flatten(v, key + ".")
+            out.update(flat_scene(v, f"{prefix}{k}."))
         else:
-            yield key, v
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def _attr_value(v):
@@ -141,7 +144,7 @@ def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpo
              "status": "complete" if len(records) - 1 >= taps_requested else "partial",
              "code_version": code_version(), "scene": yaml.safe_dump(scene, sort_keys=True),
              "Conventions": "CF-1.10"}
-    for key, value in _flatten(scene):
+    for key, value in flat_scene(scene).items():
         if key in ("model", "n_particles", "seed", "taps"):
             continue
         attrs[key] = _attr_value(value)
