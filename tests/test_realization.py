@@ -125,7 +125,7 @@ def test_state_from_a_file_continues_a_bed(tmp_path):
 
 
 def test_a_failing_tap_keeps_the_completed_taps_and_resume_finishes_them(tmp_path, monkeypatch):
-    from analysis import runner
+    from analysis.run import runner
     from analysis.config.scene import load
     from simcore import mc
     scene = load(SMALL, ["n_particles=144", "settle.check_interval_per_particle=350"])
