@@ -31,3 +31,13 @@ def test_the_scene_schema_and_the_dem_records_agree_on_every_default():
     assert _defaults("initial")["fill_fraction"] == Pour().fill_fraction
     assert _dem_branch()["gravity"]["default"] == STANDARD_GRAVITY
     assert {f.name for f in dataclasses.fields(Material)} == set(_defaults("material"))
+
+
+def test_the_sweep_schema_names_exactly_the_registered_analysis_kinds():
+    from importlib import resources
+    from analysis.config.scene import read_yaml
+    from analysis.present.kinds import KINDS
+    schema = read_yaml(resources.files("analysis.config").joinpath("schemas/sweeps.schema.yaml").read_text())
+    sweep = schema["properties"]["sweeps"]["additionalProperties"]["properties"]
+    assert sweep["analyses"]["items"]["enum"] == list(KINDS)
+    assert sweep["options"]["propertyNames"]["enum"] == list(KINDS)

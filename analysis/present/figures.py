@@ -215,8 +215,3 @@ def comparison(ds, path, title):
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=6)
     _save(fig, path)
-
-
-def draw(kind, ds, swept, path, title):
-    {"nu_vs_tap": nu_against_taps, "nu_vs_parameter": nu_vs_parameter, "fits": fits, "profiles": profiles, "coordination": coordination,
-     "voronoi": voronoi, "portrait": portrait, "nu_vs_time": nu_vs_time}[kind](ds, list(swept), path, title)

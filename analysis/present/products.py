@@ -4,8 +4,9 @@ Each `product_<kind>(ensemble, swept, ...)` takes an ensemble dataset (the
 per-seed cube plus its summary, written by the `aggregate` rule) and returns
 the xarray Dataset a figure is drawn from, with named dimensions, units and the
 key numbers (fits, regressions, the critical intensity) as variables and
-attributes.  The figures (analysis/figures.py) draw only from these datasets,
-so a user can redraw them in their own style.
+attributes.  The figures (analysis/present/figures.py) draw only from these
+datasets, so a user can redraw them in their own style.  Which product, figure
+and report section make up each analysis kind: analysis/present/kinds.py.
 """
 import numpy as np
 import xarray as xr
@@ -14,7 +15,6 @@ from analysis.stats import fits as F
 from analysis.stats import microstructure as M
 from analysis.stats.ensemble import point_label, summarize, swept_points
 
-KINDS = ("nu_vs_tap", "nu_vs_parameter", "fits", "profiles", "coordination", "voronoi", "portrait", "nu_vs_time")
 SUMMARY_SUFFIXES = ("_mean", "_sigma", "_stderr")
 
 
@@ -202,12 +202,6 @@ def comparison(datasets, swept_by_sweep):
     out["curve"].attrs["long_name"] = "sweep and swept point"
     out.attrs["title"] = "ensemble mean solids fraction of several sweeps"
     return out
-
-
-def product(kind, ens, swept, **kw):
-    if kind not in KINDS:
-        raise ValueError(f"unknown analysis {kind!r}; known: {', '.join(KINDS)}")
-    return globals()[f"product_{kind}"](ens, list(swept), **kw)
 
 
 def ensemble_dataset(cube, analyses, series=None):

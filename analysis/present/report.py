@@ -1,118 +1,26 @@
-"""results/report.md: every figure with the numbers it shows, their uncertainties, and the cost."""
+"""results/report.md: every figure with the numbers it shows, their uncertainties, and the cost.
+
+The report is handed the figure and dataset paths of every (sweep, analysis) by the
+workflow (the rules own the results/ layout) and links them relative to itself."""
+import os
 from pathlib import Path
 
-import numpy as np
 import xarray as xr
 
-from analysis.stats.ensemble import point_label, swept_points
+from analysis.present.kinds import KINDS
 
 
-def _pm(v, e, digits=4):
-    if v is None or not np.isfinite(v):
-        return "n/a"
-    return f"{v:.{digits}f} ± {e:.{max(1, digits - 1)}g}" if np.isfinite(e) else f"{v:.{digits}f}"
+def write_report(sweeps, out, outputs, catalog=None, files=None, comparisons=None):
+    """The report's text, to be written to `out`.
 
+    outputs: {sweep: {kind: (figure path, dataset path)}}; comparisons: {name: (figure
+    path, dataset path)}; files: {sweep: [realization paths]} of the current
+    configuration (the catalog may also hold realizations of points since removed from it)."""
+    here = os.path.dirname(os.path.abspath(out))
 
-def _points(ds, swept):
-    return [(point_label(point) if point else "(all)", sel) for point, sel in swept_points(ds, swept)]
+    def link(path):
+        return os.path.relpath(os.path.abspath(path), here)
 
-
-def _nu_vs_parameter(ds, swept):
-    last = ds.attrs["final_tap"]
-    rows = ["| point | ν(0) |" + (f" ν({last}) |" if last else ""), "|---|---|" + ("---|" if last else "")]
-    for label, s in _points(ds, swept):
-        row = f"| {label} | {_pm(float(s['mean_initial']), float(s['stderr_initial']))} |"
-        if last:
-            row += f" {_pm(float(s['mean_final']), float(s['stderr_final']))} |"
-        rows.append(row)
-    return rows
-
-
-def _nu_vs_tap(ds, swept):
-    last = int(ds["tap"].max())
-    rows = ["| point | ν(0) | ν(%d) | realizations |" % last, "|---|---|---|---|"]
-    for label, s in _points(ds, swept):
-        rows.append(f"| {label} | {_pm(s['nu_mean'].sel(tap=0).item(), s['nu_stderr'].sel(tap=0).item())} | "
-                    f"{_pm(s['nu_mean'].sel(tap=last).item(), s['nu_stderr'].sel(tap=last).item())} | "
-                    f"{int(s['n_realizations'].sel(tap=last))} |")
-    return rows
-
-
-def _fits(ds, swept):
-    dim = ds.attrs["intensity_dim"]
-    rows = ["| point | ν∞ (used, source) | KWW ν∞ | KWW τ | KWW β | KWW χ²_red | inverse-log ν∞ | B | τ | note |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
-    for label, s in _points(ds, [d for d in swept if d in ds.dims] or [dim]):
-        v = {k: float(s[k]) for k in s.data_vars if s[k].ndim == 0 and s[k].dtype.kind == "f"}
-        notes = [f"{law} not identifiable: {str(s[p + 'reason'].item())}"
-                 for law, p in (("KWW", "kww_"), ("inverse-log", "invlog_")) if not bool(s[p + "identifiable"])]
-        note = "; ".join(notes)
-        rows.append(
-            f"| {label} | {_pm(v['nu_inf'], v['nu_inf_err'])} ({str(s['source'].item())}) | "
-            f"{_pm(v['kww_nu_inf'], v['kww_nu_inf_err'])} | {_pm(v['kww_tau'], v['kww_tau_err'], 2)} | "
-            f"{_pm(v['kww_beta'], v['kww_beta_err'], 2)} | {v['kww_chi2_reduced']:.2f} | "
-            f"{_pm(v['invlog_nu_inf'], v['invlog_nu_inf_err'])} | {_pm(v['invlog_B'], v['invlog_B_err'], 2)} | "
-            f"{_pm(v['invlog_tau'], v['invlog_tau_err'], 2)} | {note} |")
-    for prefix, what in (("critical_intensity", "maximum of ν∞"),
-                         ("densest_after_last_tap", f"maximum of ⟨ν⟩ after the last tap ({int(ds['tap'].max())})")):
-        ci = ds.attrs.get(f"{prefix}.intensity")
-        if ci is None:
-            continue
-        if ds.attrs.get(f"{prefix}.reliable"):
-            rows.append(f"\nCritical intensity ({what}): {dim} = {_pm(ci, ds.attrs[f'{prefix}.error'], 3)}, "
-                        f"ν_max = {_pm(ds.attrs[f'{prefix}.nu_max'], ds.attrs[f'{prefix}.nu_max_err'])}")
-        else:
-            rows.append(f"\nCritical intensity ({what}) not resolved: {ds.attrs.get(f'{prefix}.reason', '')}")
-    return rows
-
-
-def _coordination(ds, swept):
-    a = ds.attrs
-    return [f"⟨N_c⟩ = a + b ν: slope b = {_pm(a.get('fit.slope', np.nan), a.get('fit.slope_err', np.nan), 2)}, "
-            f"intercept a = {_pm(a.get('fit.intercept', np.nan), a.get('fit.intercept_err', np.nan), 2)}, "
-            f"R² = {a.get('fit.r_squared', np.nan):.3f}, χ²_red = {a.get('fit.chi2_reduced', np.nan):.2f} "
-            f"({a.get('fit.n_points', 0)} points)"]
-
-
-def _voronoi(ds, swept):
-    rows = ["| point | mean neighbours (normal fit) | σ | R² | cells |", "|---|---|---|---|---|"]
-    if swept and "normal_mean" in ds:
-        for label, s in _points(ds, swept):
-            rows.append(f"| {label} | {_pm(float(s['normal_mean']), float(s['normal_mean_err']), 2)} | "
-                        f"{_pm(float(s['normal_sigma']), float(s['normal_sigma_err']), 2)} | "
-                        f"{float(s['normal_r_squared']):.3f} | {int(s['normal_n_cells'])} |")
-    else:
-        a = ds.attrs
-        rows.append(f"| (all) | {_pm(a['normal_mean'], a['normal_mean_err'], 2)} | "
-                    f"{_pm(a['normal_sigma'], a['normal_sigma_err'], 2)} | {a['normal_r_squared']:.3f} | "
-                    f"{int(a['normal_n_cells'])} |")
-    return rows
-
-
-def _portrait(ds, swept):
-    imp = ds["improvement"]
-    k = np.unravel_index(int(np.nanargmax(imp.values)), imp.shape)
-    best = imp[k]
-    where = ", ".join(f"{d} = {best[d].item():g}" for d in imp.dims)
-    return [f"largest improvement {_pm(float(best), float(ds['improvement_err'][k]))} at {where}"]
-
-
-def _profiles(ds, swept):
-    return [f"profiles at taps {', '.join(str(int(t)) for t in ds['profile_tap'].values)}; map over all taps"]
-
-
-def _nu_vs_time(ds, swept):
-    return [f"time series of the last tap ({int(ds['tap'].max())}), {ds.sizes['seed']} realizations"]
-
-
-SECTIONS = {"nu_vs_tap": _nu_vs_tap, "nu_vs_parameter": _nu_vs_parameter, "fits": _fits, "coordination": _coordination, "voronoi": _voronoi,
-            "portrait": _portrait, "profiles": _profiles, "nu_vs_time": _nu_vs_time}
-
-
-def write_report(sweeps, results="results", catalog=None, files=None, comparisons=()):
-    """files: {sweep: [realization paths]} of the current configuration (the catalog may
-    also hold realizations of points since removed from it)."""
-    results = Path(results)
     lines = ["# taprelax report", "",
              "Every figure below is drawn from the netCDF dataset beside it (results/datasets/); errors are one "
              "standard error over realizations unless stated.", ""]
@@ -128,13 +36,12 @@ def write_report(sweeps, results="results", catalog=None, files=None, comparison
                           f"{df['wall_time'].sum() / 3600:.3g} core-hours of wall time "
                           f"(median {df['wall_time'].median():.3g} s per realization).", ""]
         for kind in info["analyses"]:
-            fig, data = f"figures/{name}_{kind}.png", results / "datasets" / f"{name}_{kind}.nc"
-            lines += [f"### {kind}", "", f"![{name} {kind}]({fig})", "", f"Dataset: `datasets/{name}_{kind}.nc`", ""]
+            fig, data = outputs[name][kind]
+            lines += [f"### {kind}", "", f"![{name} {kind}]({link(fig)})", "", f"Dataset: `{link(data)}`", ""]
             with xr.open_dataset(data) as ds:
-                lines += SECTIONS[kind](ds.load(), info["swept"]) + [""]
+                lines += KINDS[kind].section(ds.load(), info["swept"]) + [""]
     if comparisons:
         lines += ["## Comparisons", ""]
-        for name in comparisons:
-            lines += [f"### {name}", "", f"![{name}](figures/compare_{name}.png)", "",
-                      f"Dataset: `datasets/compare_{name}.nc`", ""]
+        for name, (fig, data) in comparisons.items():
+            lines += [f"### {name}", "", f"![{name}]({link(fig)})", "", f"Dataset: `{link(data)}`", ""]
     return "\n".join(lines) + "\n"

@@ -2,9 +2,9 @@ rule aggregate:
     input:
         lambda wc: realization_files(wc.sweep),
     output:
-        "results/datasets/{sweep}/ensemble.nc",
+        ENSEMBLE,
     log:
-        "results/logs/aggregate/{sweep}.log",
+        log("aggregate", "{sweep}"),
     conda:
         "../envs/taprelax.yaml"
     params:
@@ -18,13 +18,13 @@ rule aggregate:
 # One figure and the figure-ready dataset it is drawn from, per analysis a sweep asks for.
 rule analysis:
     input:
-        ensemble="results/datasets/{sweep}/ensemble.nc",
+        ensemble=rules.aggregate.output[0],
         realizations=lambda wc: realization_files(wc.sweep) if wc.kind == "voronoi" else [],
     output:
-        figure="results/figures/{sweep}_{kind}.png",
-        dataset="results/datasets/{sweep}_{kind}.nc",
+        figure=FIGURE,
+        dataset=DATASET,
     log:
-        "results/logs/figures/{sweep}_{kind}.log",
+        log("figures", "{sweep}_{kind}"),
     wildcard_constraints:
         kind="|".join(ANALYSES),
     conda:
@@ -42,17 +42,18 @@ rule analysis:
 rule report:
     input:
         figure_targets(),
-        [f"results/figures/compare_{name}.png" for name in COMPARISONS],
+        [fig for fig, _ in comparison_outputs().values()],
     output:
-        "results/report.md",
+        REPORT,
     log:
-        "results/logs/report.log",
+        log("report"),
     conda:
         "../envs/taprelax.yaml"
     params:
         sweeps=lambda wc: {n: {"analyses": s.analyses, "swept": s.swept, "model": s.model} for n, s in SWEEPS.items()},
         files=lambda wc: {n: realization_files(n) for n in SWEEPS},
-        comparisons=list(COMPARISONS),
+        outputs=lambda wc: {n: analysis_outputs(n) for n in SWEEPS},
+        comparisons=lambda wc: comparison_outputs(),
         catalog=CATALOG,
     script:
         "../scripts/report.py"
@@ -61,12 +62,12 @@ rule report:
 # Several sweeps in one figure (config `comparisons`), e.g. lift against dilation.
 rule compare:
     input:
-        lambda wc: [f"results/datasets/{s}_nu_vs_tap.nc" for s in COMPARISONS[wc.name]["sweeps"]],
+        lambda wc: [DATASET.format(sweep=s, kind="nu_vs_tap") for s in COMPARISONS[wc.name]["sweeps"]],
     output:
-        figure="results/figures/compare_{name}.png",
-        dataset="results/datasets/compare_{name}.nc",
+        figure=COMPARE_FIGURE,
+        dataset=COMPARE_DATASET,
     log:
-        "results/logs/figures/compare_{name}.log",
+        log("figures", "compare_{name}"),
     conda:
         "../envs/taprelax.yaml"
     params:

@@ -4,7 +4,7 @@ import shlex
 from snakemake.exceptions import WorkflowError
 
 from analysis.run.cost import slurm_runtime_minutes
-from analysis.present.products import KINDS as ANALYSES
+from analysis.present.kinds import KINDS as ANALYSES
 from analysis.config.scene import SceneError
 from analysis.config.sweep import load_sweeps
 
@@ -15,6 +15,19 @@ except SceneError as exc:
     raise WorkflowError(str(exc))
 
 CATALOG = config.get("catalog", "results/catalog.sqlite")
+
+# Every path the workflow writes, stated once; the rules and the helpers below use these.
+REALIZATION = "results/realizations/{sweep}/{point}.nc"
+CHECKPOINT = "results/checkpoints/{sweep}/{point}.nc"
+ENSEMBLE = "results/datasets/{sweep}/ensemble.nc"
+FIGURE = "results/figures/{sweep}_{kind}.png"
+DATASET = "results/datasets/{sweep}_{kind}.nc"
+COMPARE_FIGURE = "results/figures/compare_{name}.png"
+COMPARE_DATASET = "results/datasets/compare_{name}.nc"
+REPORT = "results/report.md"
+CATALOG_CSV = "results/catalog.csv"
+WORKPRECISION_SUMMARY = "results/workprecision/summary.yaml"
+LOGS = "results/logs"
 COMPARISONS = config.get("comparisons", {})
 for _name, _cmp in COMPARISONS.items():
     for _s in _cmp["sweeps"]:
@@ -27,8 +40,28 @@ def sweeps_of(model):
     return "|".join(names) if names else "(?!x)x"  # a pattern that matches nothing
 
 
+def log(*parts):
+    """The log of a job: results/logs/<parts...>.log."""
+    return "/".join((LOGS,) + parts) + ".log"
+
+
 def realization_files(sweep):
-    return [f"results/realizations/{sweep}/{p}.nc" for p in SWEEPS[sweep].scenes]
+    return [REALIZATION.format(sweep=sweep, point=p) for p in SWEEPS[sweep].scenes]
+
+
+def ensemble_files():
+    return [ENSEMBLE.format(sweep=name) for name in SWEEPS]
+
+
+def analysis_outputs(sweep):
+    """{kind: (figure, dataset)} of every analysis a sweep asks for."""
+    return {kind: (FIGURE.format(sweep=sweep, kind=kind), DATASET.format(sweep=sweep, kind=kind))
+            for kind in SWEEPS[sweep].analyses}
+
+
+def comparison_outputs():
+    """{name: (figure, dataset)} of every comparison."""
+    return {name: (COMPARE_FIGURE.format(name=name), COMPARE_DATASET.format(name=name)) for name in COMPARISONS}
 
 
 def all_realizations():
@@ -36,20 +69,16 @@ def all_realizations():
 
 
 def figure_targets():
-    out = []
-    for name, sw in SWEEPS.items():
-        for kind in sw.analyses:
-            out += [f"results/figures/{name}_{kind}.png", f"results/datasets/{name}_{kind}.nc"]
-    return out
+    return [path for name in SWEEPS for pair in analysis_outputs(name).values() for path in pair]
 
 
 def all_targets():
     return (
-        [f"results/datasets/{name}/ensemble.nc" for name in SWEEPS]
+        ensemble_files()
         + figure_targets()
-        + [f"results/figures/compare_{name}.png" for name in COMPARISONS]
-        + (["results/report.md", "results/catalog.csv"] if SWEEPS else [])
-        + (["results/workprecision/summary.yaml"] if "workprecision" in config else [])
+        + [fig for fig, _ in comparison_outputs().values()]
+        + ([REPORT, CATALOG_CSV] if SWEEPS else [])
+        + ([WORKPRECISION_SUMMARY] if "workprecision" in config else [])
     )
 
 

@@ -6,11 +6,11 @@
 rule register:
     input:
         all_realizations(),
-        [f"results/datasets/{name}/ensemble.nc" for name in SWEEPS],
+        ensemble_files(),
     output:
-        "results/catalog.csv",
+        CATALOG_CSV,
     log:
-        "results/logs/register.log",
+        log("register"),
     conda:
         "../envs/taprelax.yaml"
     params:

@@ -8,9 +8,9 @@ rule simulate_mc:
     input:
         scene=lambda wc: SWEEPS[wc.sweep].scene_path,
     output:
-        "results/realizations/{sweep}/{point}.nc",
+        REALIZATION,
     log:
-        "results/logs/simulate/{sweep}/{point}.log",
+        log("simulate", "{sweep}", "{point}"),
     conda:
         "../envs/taprelax.yaml"
     wildcard_constraints:
@@ -18,7 +18,7 @@ rule simulate_mc:
         point=".+",
     params:
         sim=simulate_params,
-        checkpoint="results/checkpoints/{sweep}/{point}.nc",
+        checkpoint=CHECKPOINT,
         catalog=CATALOG,
     resources:
         runtime=runtime_minutes,

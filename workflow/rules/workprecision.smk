@@ -7,9 +7,9 @@ rule workprecision:
     input:
         workprecision_scenes(),
     output:
-        summary="results/workprecision/summary.yaml",
+        summary=WORKPRECISION_SUMMARY,
     log:
-        "results/logs/workprecision.log",
+        log("workprecision"),
     conda:
         "../envs/taprelax.yaml"
     params:

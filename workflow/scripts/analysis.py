@@ -5,8 +5,7 @@ sys.stderr = open(snakemake.log[0], "w")
 import xarray as xr
 
 from analysis.store.catalog import Catalog
-from analysis.present.figures import draw
-from analysis.present.products import product
+from analysis.present.kinds import draw, product
 from analysis.store.files import write_atomic
 
 kind, sweep = snakemake.wildcards.kind, snakemake.wildcards.sweep

@@ -6,6 +6,6 @@ from analysis.store.catalog import Catalog
 from analysis.store.files import write_text_atomic
 from analysis.present.report import write_report
 
-text = write_report(snakemake.params.sweeps, "results", Catalog(snakemake.params.catalog), snakemake.params.files,
-                    snakemake.params.comparisons)
+text = write_report(snakemake.params.sweeps, snakemake.output[0], snakemake.params.outputs,
+                    Catalog(snakemake.params.catalog), snakemake.params.files, snakemake.params.comparisons)
 write_text_atomic(snakemake.output[0], text)
