@@ -8,8 +8,8 @@ every (point, seed) is one realization.  Every realization's scene is
 validated here, before any job runs.
 """
 import itertools
+from importlib import resources
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -129,8 +129,7 @@ def load_config(path):
     import jsonschema
     with open(path) as fh:
         config = read_yaml(fh) or {}
-    schema = yaml.safe_load(Path(__file__).resolve().parent.joinpath(
-        "schemas", "sweeps.schema.yaml").read_text())
+    schema = yaml.safe_load(resources.files("analysis.config").joinpath("schemas/sweeps.schema.yaml").read_text())
     errors = sorted(jsonschema.Draft202012Validator(schema).iter_errors(config), key=lambda e: list(e.absolute_path))
     if errors:
         lines = [f"  {'.'.join(map(str, e.absolute_path)) or '(top level)'}: {e.message}" for e in errors]

@@ -46,7 +46,7 @@ import numpy as np
 from numba import njit
 
 from ..box import nearest_image
-from .laws import SLIDING_TOLERANCE, TH, T_MAG, T_STAR, T_FLAG  # noqa: F401 (TH: the history layout, read as K.TH)
+from .laws import SLIDING_TOLERANCE, TH, T_MAG
 from .neighbours import rebuild
 from . import contact_list as C
 
