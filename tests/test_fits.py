@@ -5,8 +5,9 @@ import pytest
 import xarray as xr
 
 from analysis.stats.ensemble import summarize
-from analysis.stats.fits import (bootstrap_dataset, bootstrap_fit, critical_intensity, critical_intensity_dataset, fit_dataset, fit_inverse_log,
-                           fit_kww, fit_law, inverse_log, kww, model_curves, nu_infinity_against_intensity)
+from analysis.stats.fits import (bootstrap_dataset, bootstrap_fit, fit_dataset, fit_inverse_log, fit_kww, fit_law,
+                                 inverse_log, kww, model_curves)
+from analysis.stats.intensity import critical_intensity, critical_intensity_dataset, nu_infinity_against_intensity
 
 NU0 = 0.58
 KWW_TRUTH = (0.62, 30.0, 0.6)          # nu_inf, tau, beta

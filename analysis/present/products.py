@@ -12,6 +12,7 @@ import numpy as np
 import xarray as xr
 
 from analysis.stats import fits as F
+from analysis.stats import intensity as I
 from analysis.stats import microstructure as M
 from analysis.stats.ensemble import point_label, summarize, swept_points
 
@@ -85,7 +86,7 @@ def product_fits(ens, swept, n_final=None, **_):
     ntap = summary.sizes["tap"]
     n_final = n_final or max(2, min(10, ntap // 4))
     kww_for_inf = _kww_fit(kww)
-    nu_inf = F.nu_infinity_against_intensity(summary, kww_for_inf, dim, n_final=n_final, cube=cube_of(ens))
+    nu_inf = I.nu_infinity_against_intensity(summary, kww_for_inf, dim, n_final=n_final, cube=cube_of(ens))
     ds = xr.merge([summary[["nu_mean", "nu_stderr"]], kww, invlog, nu_inf], compat="override", join="outer",
                   combine_attrs="drop")
     ds.attrs = {"title": "KWW and inverse-log fits of <nu>(n); nu_inf against intensity",
@@ -93,10 +94,10 @@ def product_fits(ens, swept, n_final=None, **_):
     if ds.sizes.get(dim, 0) >= 3 and dim in swept and not [d for d in swept if d != dim]:
         # with other swept parameters (e.g. initial.state) the figure shows one series each
         ok = ds["reliable"].values.astype(bool)      # only steady states and identifiable fits
-        crit = F.critical_intensity(ds[dim].values[ok], ds["nu_inf"].values[ok], ds["nu_inf_err"].values[ok])
+        crit = I.critical_intensity(ds[dim].values[ok], ds["nu_inf"].values[ok], ds["nu_inf_err"].values[ok])
         # the densest state reached after the taps run, which needs no extrapolation
         last = summary["nu_mean"].isel(tap=-1)
-        final = F.critical_intensity(ds[dim].values, last.values, summary["nu_stderr"].isel(tap=-1).values)
+        final = I.critical_intensity(ds[dim].values, last.values, summary["nu_stderr"].isel(tap=-1).values)
         for prefix, c in (("critical_intensity", crit), ("densest_after_last_tap", final)):
             for k, v in c.as_dict().items():
                 ds.attrs[f"{prefix}.{k}"] = int(v) if isinstance(v, (bool, np.bool_)) else v

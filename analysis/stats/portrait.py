@@ -1,7 +1,7 @@
 """Phase portraits of the improvement (nu_inf - nu_0) / nu_0 over two swept parameters.
 
 E.g. over (amplitude_over_d, frequency) for continuous vibration or (Gamma, frequency) for
-tap sweeps.  nu_inf per parameter point comes from `analysis.stats.fits.nu_infinity_against_intensity`
+tap sweeps.  nu_inf per parameter point comes from `analysis.stats.intensity.nu_infinity_against_intensity`
 (steady state where reached, the fit elsewhere) when fits are given, or from the mean over
 the final taps otherwise; nu_0 is the ensemble mean at tap 0.
 
@@ -20,7 +20,7 @@ import xarray as xr
 from simcore.dem.params import STANDARD_GRAVITY as G
 
 from analysis.stats.ensemble import initial_state, seed_statistics
-from analysis.stats.fits import nu_infinity_against_intensity
+from analysis.stats.intensity import nu_infinity_against_intensity
 
 
 def improvement(nu_inf, nu_inf_err, nu0, nu0_err, cov=0.0):
