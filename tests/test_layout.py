@@ -41,3 +41,30 @@ def test_the_sweep_schema_names_exactly_the_registered_analysis_kinds():
     sweep = schema["properties"]["sweeps"]["additionalProperties"]["properties"]
     assert sweep["analyses"]["items"]["enum"] == list(KINDS)
     assert sweep["options"]["propertyNames"]["enum"] == list(KINDS)
+
+
+def test_both_models_follow_the_simulation_interface():
+    from analysis.config.build import build_simulation
+    from analysis.config.scene import load
+    from pathlib import Path
+    from simcore import RecordsTimeSeries, Simulation
+    scenes = Path(__file__).resolve().parent.parent / "config" / "scenes"
+    mc_sim = build_simulation(load(scenes / "mc_small.yaml"))
+    dem_sim = build_simulation(load(scenes / "dem_small.yaml"))
+    assert isinstance(mc_sim, Simulation) and isinstance(dem_sim, Simulation)
+    assert isinstance(dem_sim, RecordsTimeSeries) and not isinstance(mc_sim, RecordsTimeSeries)
+
+
+def test_no_import_circle_between_the_analysis_layers():
+    """Each layer imports only from the layers below it (README "Layout")."""
+    import ast
+    from pathlib import Path
+    order = ["store", "config", "run", "stats", "present", "workprecision"]
+    root = Path(__file__).resolve().parent.parent / "analysis"
+    for layer in order:
+        for f in (root / layer).glob("*.py"):
+            for node in ast.walk(ast.parse(f.read_text())):
+                if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("analysis."):
+                    target = node.module.split(".")[1]
+                    if target in order:
+                        assert order.index(target) <= order.index(layer), (f.name, node.module)

@@ -1,8 +1,9 @@
 """Run one realization: prepare, tap, observe, record, write.
 
 The runner talks to a model only through the simulation interface
-(prepare, tap, positions_in_d, floor_height_in_d, checkpoint, restore,
-diagnostics).  Tap k draws from `stage_rng(seed, k)`, so a realization resumed
+(`simcore.Simulation`: prepare, tap, positions_in_d, floor_height_in_d,
+checkpoint, restore, diagnostics; `simcore.RecordsTimeSeries` when a model
+records nu against time).  Tap k draws from `stage_rng(seed, k)`, so a realization resumed
 from its file continues exactly as an uninterrupted run would.
 
 While running, the state is saved every `checkpoint_seconds` to
@@ -14,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from simcore import RecordsTimeSeries, Simulation
 from simcore.observables import observe
 from simcore.rng import stage_rng
 
@@ -35,7 +37,7 @@ def _comparable(scene):
 class Realization:
     def __init__(self, scene, seed, taps, out):
         self.scene, self.seed, self.taps, self.out = scene, int(seed), int(taps), Path(out)
-        self.sim = build_simulation(scene)
+        self.sim: Simulation = build_simulation(scene)
         self.obs = observation_params(scene)
         self.records, self.snapshots = [], {}
         self.wanted_snapshots = set(scene["observe"]["snapshots"])
@@ -45,7 +47,7 @@ class Realization:
         rec = observe(pos, self.obs, self.sim.floor_height_in_d())
         rec.update(diag)
         rec["wall_time"] = wall
-        series = self.sim.time_series() if hasattr(self.sim, "time_series") else None
+        series = self.sim.time_series() if isinstance(self.sim, RecordsTimeSeries) else None
         if series is not None:
             rec["series_time"], rec["series_nu"] = series["t"], series["nu"]
         self.records.append(rec)
