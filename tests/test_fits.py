@@ -44,31 +44,29 @@ def test_a_fit_recovers_known_parameters_within_its_reported_errors(fit, law, tr
     assert np.allclose(r.predict(TAPS), law(TAPS, *r.params, r.nu0))
 
 
+def pulls_over_draws(fit, law, truth, noise, draws, seed):
+    """(pulls, reduced chi^2, dof) of `draws` fits to the law with fresh noise on every tap."""
+    rng = np.random.default_rng(seed)
+    pulls, chi2 = [], []
+    for _ in range(draws):
+        y, s = noisy(law, truth, noise, rng)
+        r = fit(TAPS, y, s)
+        pulls.append((r.params - np.array(truth)) / r.errors)
+        chi2.append(r.chi2_reduced)
+    return np.array(pulls), np.array(chi2), r.dof
+
+
 def test_kww_errors_are_calibrated_over_200_noise_draws():
     """Each draw: new noise on every tap, tap 0 (nu_0) included, so the propagation of
     nu_0's error into the fitted parameters is part of what is checked (without it the
     spread of the beta pulls is far above 1)."""
-    rng = np.random.default_rng(2)
-    pulls, chi2 = [], []
-    for _ in range(200):
-        y, s = noisy(kww, KWW_TRUTH, 1e-3, rng)
-        r = fit_kww(TAPS, y, s)
-        pulls.append((r.params - np.array(KWW_TRUTH)) / r.errors)
-        chi2.append(r.chi2_reduced)
-    assert_calibrated(np.array(pulls), np.array(chi2), r.dof)
+    assert_calibrated(*pulls_over_draws(fit_kww, kww, KWW_TRUTH, 1e-3, 200, seed=2))
 
 
 def test_inverse_log_errors_are_calibrated_over_100_noise_draws():
     """At a noise small enough for the first-order errors to hold (B and tau are strongly
     correlated: at larger noise their estimates are skewed, see the module docstring)."""
-    rng = np.random.default_rng(3)
-    pulls, chi2 = [], []
-    for _ in range(100):
-        y, s = noisy(inverse_log, INVLOG_TRUTH, 2.5e-4, rng)
-        r = fit_inverse_log(TAPS, y, s)
-        pulls.append((r.params - np.array(INVLOG_TRUTH)) / r.errors)
-        chi2.append(r.chi2_reduced)
-    assert_calibrated(np.array(pulls), np.array(chi2), r.dof)
+    assert_calibrated(*pulls_over_draws(fit_inverse_log, inverse_log, INVLOG_TRUTH, 2.5e-4, 100, seed=3))
 
 
 def test_a_given_exact_nu0_gives_smaller_errors_than_a_measured_one():

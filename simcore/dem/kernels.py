@@ -70,6 +70,20 @@ def floor_height(t, amp, omega, t_motion):
     return 0.0
 
 
+@njit(cache=True, error_model="numpy")
+def _rebuild_lists(pos, ref, nb, nbn, amax, th, frictional, P, D, step):
+    """Rebuild the neighbour lists within a run; False (and the overflow flagged in D at
+    `step`) when a row overflowed."""
+    bad = rebuild(pos, ref, P[P_LX], P[P_LZ], P[P_RC], nb, nbn, amax, th, frictional)
+    D[D_REBUILDS] += 1
+    if bad >= 0:
+        D[D_ERROR] = ERR_OVERFLOW
+        D[D_ERR_I] = bad
+        D[D_ERR_STEP] = step
+        return False
+    return True
+
+
 # --- forces ----------------------------------------------------------------
 
 @njit(cache=True, error_model="numpy")
@@ -345,12 +359,7 @@ def advance_frictionless(pos, vel, frc, ref, nb, nbn, amax, famax, P, D, step0, 
             if e2 > maxd2:
                 maxd2 = e2
         if maxd2 > lim2:
-            bad = rebuild(pos, ref, P[P_LX], P[P_LZ], P[P_RC], nb, nbn, amax, dummy, False)
-            D[D_REBUILDS] += 1
-            if bad >= 0:
-                D[D_ERROR] = ERR_OVERFLOW
-                D[D_ERR_I] = bad
-                D[D_ERR_STEP] = step0 + s + 1
+            if not _rebuild_lists(pos, ref, nb, nbn, amax, dummy, False, P, D, step0 + s + 1):
                 return s
         t = (step0 + s + 1) * dt
         yf = floor_height(t, P[P_AMP], P[P_OMEGA], P[P_TMOTION])
@@ -404,12 +413,7 @@ def _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, kin, ft,
         if maxd2 > lim2:
             if m >= 0:
                 C.store(S, mp, m, ci, ck, amax, th, famax, fth)
-            bad = rebuild(pos, ref, P[P_LX], P[P_LZ], P[P_RC], nb, nbn, amax, th, True)
-            D[D_REBUILDS] += 1
-            if bad >= 0:
-                D[D_ERROR] = ERR_OVERFLOW
-                D[D_ERR_I] = bad
-                D[D_ERR_STEP] = step0 + s + 1
+            if not _rebuild_lists(pos, ref, nb, nbn, amax, th, True, P, D, step0 + s + 1):
                 return s
             m = -1
         elif m >= 0 and not C.valid(spread2, lowest, yf - yf_built, margin):

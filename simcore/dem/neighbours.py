@@ -54,6 +54,21 @@ def _grid(pos, lx, lz, rc):
 
 
 @njit(cache=True, error_model="numpy")
+def _neighbour_columns(i, n, out):
+    """The distinct columns i - 1, i, i + 1 of a periodic row of n columns into `out`, or
+    all n of them when the row is narrower than 3 (a cell would otherwise be visited
+    twice); returns how many."""
+    if n >= 3:
+        out[0] = (i + n - 1) % n
+        out[1] = i
+        out[2] = (i + 1) % n
+        return 3
+    for q in range(n):
+        out[q] = q
+    return n
+
+
+@njit(cache=True, error_model="numpy")
 def neighbour_lists(pos, lx, lz, rc, cap):
     """Half lists (j > i) of all partners within rc, periodic in x and z, in O(N).
     Needs lx, lz >= 2 rc (one periodic image at most) and wrapped positions.
@@ -88,25 +103,8 @@ def neighbour_lists(pos, lx, lz, rc, cap):
         ix = c % nx
         iz = (c // nx) % nz
         iy = c // (nx * nz)
-        # distinct neighbouring columns (a narrow grid would otherwise visit a cell twice)
-        if nx >= 3:
-            mx = 3
-            xs[0] = (ix + nx - 1) % nx
-            xs[1] = ix
-            xs[2] = (ix + 1) % nx
-        else:
-            mx = nx
-            for q in range(nx):
-                xs[q] = q
-        if nz >= 3:
-            mz = 3
-            zs[0] = (iz + nz - 1) % nz
-            zs[1] = iz
-            zs[2] = (iz + 1) % nz
-        else:
-            mz = nz
-            for q in range(nz):
-                zs[q] = q
+        mx = _neighbour_columns(ix, nx, xs)
+        mz = _neighbour_columns(iz, nz, zs)
         xi = pos[i, 0]
         yi = pos[i, 1]
         zi = pos[i, 2]
