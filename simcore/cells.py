@@ -230,3 +230,174 @@ def find_pairs(pos, lx, lz, rc, capacity=32):
     out_j = np.empty(npair, dtype=np.int32)
     _count_or_fill_pairs(pos, geom, count, members, cell_of, rc, out_i, out_j, True)
     return out_i, out_j
+
+
+# ---------------------------------------------------------------------------
+# Neighbour rows: a Verlet list for moves of one sphere at a time (MC).
+#
+# Row i is a contiguous run of 3-vectors `img[start[i]:start[i+1]]`: first the
+# sphere's own position, then its position when the rows were built (the
+# reference of the skin test), then the periodic image of every sphere whose
+# centre was within 1 + skin of it at the build, nearest first, in the frame of
+# sphere i (image = position + (shx, 0, shz), shifts 0 or +-L).  A trial move of
+# i reads its row and nothing else.  The rows hold copies: when a sphere moves,
+# the entries for it in its neighbours' rows are rewritten through `rev` (the
+# entry of the same pair seen from the other end).  `nbr` names the sphere of
+# each entry (for the head rows: i itself).
+#
+# Exactness: a pair missing from the rows was more than 1 + skin apart at the
+# build; as long as every sphere (and every trial position) stays within skin/2
+# of its reference, such a pair is more than 1 apart.  The rows need the box to
+# be at least 3 (1 + skin) wide, so that a sphere sees at most one image of any
+# other within reach (`neighbour_rows_fit`).
+
+ROW_HEAD = 2      # entries before the neighbours: current position, reference position
+
+
+def neighbour_rows_fit(lx, lz, skin):
+    return lx >= 3.0 * (1.0 + skin) and lz >= 3.0 * (1.0 + skin)
+
+
+@njit(cache=True)
+def _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, out_j, out_sx, out_sz, out_d2,
+                          offsets, fill):
+    """Count (fill = False) or list (fill = True, at `offsets`) every periodic neighbour
+    within rc of each sphere, both ways round."""
+    nx = int(geom[0])
+    ny = int(geom[1])
+    nz = int(geom[2])
+    lx = geom[7]
+    lz = geom[8]
+    rc2 = rc * rc
+    for i in range(pos.shape[0]):
+        xi = pos[i, 0]
+        yi = pos[i, 1]
+        zi = pos[i, 2]
+        c = cell_of[i]
+        ix = c % nx
+        iz = (c // nx) % nz
+        iy = c // (nx * nz)
+        k = 0
+        for oy in range(-1, 2):
+            jy = iy + oy
+            if jy < 0 or jy >= ny:
+                continue
+            for oz in range(-1, 2):
+                jz, sz = wrap_cell(iz + oz, nz, lz)
+                for ox in range(-1, 2):
+                    jx, sx = wrap_cell(ix + ox, nx, lx)
+                    cc = (jy * nz + jz) * nx + jx
+                    for m in range(count[cc]):
+                        j = members[cc, m]
+                        if j == i:
+                            continue
+                        dx = pos[j, 0] + sx - xi
+                        dy = pos[j, 1] - yi
+                        dz = pos[j, 2] + sz - zi
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 <= rc2:
+                            if fill:
+                                e = offsets[i] + k
+                                out_j[e] = j
+                                out_sx[e] = sx
+                                out_sz[e] = sz
+                                out_d2[e] = d2
+                            k += 1
+        nb_count[i] = k
+
+
+@njit(cache=True)
+def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets):
+    n = pos.shape[0]
+    start = np.empty(n + 1, dtype=np.int32)
+    start[0] = 0
+    for i in range(n):
+        start[i + 1] = start[i] + ROW_HEAD + nb_count[i]
+    e_total = start[n]
+    img = np.empty((e_total, 3))
+    nbr = np.empty(e_total, dtype=np.int32)
+    rev = np.full(e_total, -1, dtype=np.int32)
+    shx = np.zeros(e_total)
+    shz = np.zeros(e_total)
+    for i in range(n):
+        b = start[i]
+        for h in range(ROW_HEAD):
+            img[b + h, 0] = pos[i, 0]
+            img[b + h, 1] = pos[i, 1]
+            img[b + h, 2] = pos[i, 2]
+            nbr[b + h] = i
+        # nearest first: a trial move that overlaps usually overlaps a touching neighbour
+        o = offsets[i]
+        m = nb_count[i]
+        for q in range(1, m):          # insertion sort of the short candidate run by distance
+            d2 = cand_d2[o + q]
+            j = cand_j[o + q]
+            sx = cand_sx[o + q]
+            sz = cand_sz[o + q]
+            p = q - 1
+            while p >= 0 and cand_d2[o + p] > d2:
+                cand_d2[o + p + 1] = cand_d2[o + p]
+                cand_j[o + p + 1] = cand_j[o + p]
+                cand_sx[o + p + 1] = cand_sx[o + p]
+                cand_sz[o + p + 1] = cand_sz[o + p]
+                p -= 1
+            cand_d2[o + p + 1] = d2
+            cand_j[o + p + 1] = j
+            cand_sx[o + p + 1] = sx
+            cand_sz[o + p + 1] = sz
+        for q in range(m):
+            src = o + q
+            e = b + ROW_HEAD + q
+            j = cand_j[src]
+            nbr[e] = j
+            shx[e] = cand_sx[src]
+            shz[e] = cand_sz[src]
+            img[e, 0] = pos[j, 0] + cand_sx[src]
+            img[e, 1] = pos[j, 1]
+            img[e, 2] = pos[j, 2] + cand_sz[src]
+    for i in range(n):
+        for e in range(start[i] + ROW_HEAD, start[i + 1]):
+            j = nbr[e]
+            for f in range(start[j] + ROW_HEAD, start[j + 1]):
+                if nbr[f] == i:
+                    rev[e] = f
+                    break
+    return start, img, nbr, rev, shx, shz
+
+
+@njit(cache=True)
+def build_neighbour_rows(pos, lx, lz, skin):
+    """Neighbour rows (start, img, nbr, rev, shx, shz) of the laterally wrapped unit
+    spheres `pos` with list radius 1 + skin.  The box must satisfy neighbour_rows_fit."""
+    n = pos.shape[0]
+    rc = 1.0 + skin
+    y_lo = pos[0, 1]
+    y_hi = pos[0, 1]
+    for i in range(n):
+        y_lo = min(y_lo, pos[i, 1])
+        y_hi = max(y_hi, pos[i, 1])
+    nx = max(1, int(lx // rc))
+    nz = max(1, int(lz // rc))
+    span = max(y_hi + rc - y_lo, rc)
+    ny = max(1, int(span // rc))
+    geom = np.array([nx, ny, nz, lx / nx, span / ny, lz / nz, y_lo, lx, lz], dtype=np.float64)
+    # unit spheres: at most ~22 centres in a cell of side 1.5
+    count, members, slot, cell_of, bad = build_cells(pos, geom, 48)
+    if bad >= 0:
+        raise RuntimeError("neighbour rows: a cell holds more than 48 centres (overlapping spheres?)")
+    nb_count = np.zeros(n, dtype=np.int64)
+    dummy_i = np.empty(0, dtype=np.int32)
+    dummy_f = np.empty(0)
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, dummy_i, dummy_f, dummy_f,
+                          dummy_f, offsets, False)
+    for i in range(n):
+        offsets[i + 1] = offsets[i] + nb_count[i]
+    total = offsets[n]
+    cand_j = np.empty(total, dtype=np.int32)
+    cand_sx = np.empty(total)
+    cand_sz = np.empty(total)
+    cand_d2 = np.empty(total)
+    _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, cand_j, cand_sx, cand_sz,
+                          cand_d2, offsets, True)
+    return _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets)

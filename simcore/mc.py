@@ -25,12 +25,22 @@ import numpy as np
 from numba import njit
 
 from .box import wrap_lateral
-from .cells import make_geometry, cells_for, cell_of_point, cell_insert, cell_remove, find_pairs, unit_sphere_overlaps
+from .cells import (make_geometry, cells_for, cell_of_point, cell_insert, cell_remove, find_pairs,
+                    unit_sphere_overlaps, build_neighbour_rows, neighbour_rows_fit, ROW_HEAD)
+from .rng import is_pcg64, pcg64_load, pcg64_store, pcg64_jumps, pcg64_advance, pcg64_uniform
 from .packings import random_placement, fcc_crystal
 from .observables import ObservationParams, free_surface_height, slab_solid_volume, SPHERE_VOLUME, MIN_REGION
 
 CHUNK = 16384          # trial moves per call of the kernel
 CELL_CAPACITY = 16     # hard unit spheres: at most 8 centres fit a cell of side < 2/sqrt(3)
+ROW_DELTA_MAX = 0.1    # neighbour rows once delta <= this (every tap settle from delta0 = 0.1)
+ROW_MARGIN = 0.2       # skin of the rows = ROW_MARGIN + 2 sqrt(3) delta at their build
+
+
+def row_skin(delta):
+    """The skin of rows built at step size delta: a sphere may drift ROW_MARGIN / 2 from its
+    reference before its trial positions (up to sqrt(3) delta further) leave the skin."""
+    return ROW_MARGIN + 2.0 * math.sqrt(3.0) * delta
 
 
 @dataclass(frozen=True)
@@ -75,6 +85,7 @@ class SettleResult:
     delta: float = 0.0
     budget_hit: bool = False
     checks: int = 0
+    rebuilds: int = 0             # builds of the neighbour rows after the first
     monitor: float = math.nan     # the solids fraction at the last check
     history: list = field(default_factory=list)  # (steps, monitor, mean height, delta) per check
 
@@ -137,6 +148,159 @@ def mc_steps(pos, geom, count, members, slot, cell_of, rnd, delta, beta, window,
     return delta, accepted, False
 
 
+@njit(cache=True, inline="always")
+def _image_shift(d, length):
+    """The shift (0 or +-length) that brings a partner at separation d to its nearest image."""
+    if d > 0.5 * length:
+        return -length
+    if d < -0.5 * length:
+        return length
+    return 0.0
+
+
+@njit(cache=True)
+def _rows_kernel(pos, start, img, nbr, rev, shx, shz, state, jumps, ncol, steps, delta, beta, window,
+                 adapt_interval, adapt_factor, adapt_acceptance, delta_min, lx, lz, half_skin2):
+    """Up to `steps` trial moves on the neighbour rows.  Returns (done, delta, accepted):
+    done < steps when trial `done` would leave the skin (that trial is not consumed; the
+    rows must be rebuilt first)."""
+    n = pos.shape[0]
+    finite_beta = beta < np.inf
+    s_hi = state[0]
+    s_lo = state[1]
+    accepted = 0
+    done = 0
+    while done < steps:
+        a_hi, a_lo = pcg64_advance(s_hi, s_lo, jumps, 1)
+        i = int(pcg64_uniform(a_hi, a_lo) * n)
+        c_hi, c_lo = pcg64_advance(s_hi, s_lo, jumps, 3)
+        dy = delta * (1.0 - 2.0 * pcg64_uniform(c_hi, c_lo))
+        b = start[i]
+        yn = img[b, 1] + dy
+        ok = yn >= 0.5
+        if ok and dy > 0.0:
+            if finite_beta:
+                e_hi, e_lo = pcg64_advance(s_hi, s_lo, jumps, 5)
+                ok = pcg64_uniform(e_hi, e_lo) < math.exp(-beta * dy)
+            else:
+                ok = False
+        if ok:
+            b_hi, b_lo = pcg64_advance(s_hi, s_lo, jumps, 2)
+            d_hi, d_lo = pcg64_advance(s_hi, s_lo, jumps, 4)
+            xu = img[b, 0] + delta * (1.0 - 2.0 * pcg64_uniform(b_hi, b_lo))
+            zu = img[b, 2] + delta * (1.0 - 2.0 * pcg64_uniform(d_hi, d_lo))
+            ex = xu - img[b + 1, 0]
+            ey = yn - img[b + 1, 1]
+            ez = zu - img[b + 1, 2]
+            if ex * ex + ey * ey + ez * ez > half_skin2:
+                break
+            xn = xu
+            wx = 0.0
+            if xn < 0.0:
+                xn += lx
+                wx = lx
+            elif xn >= lx:
+                xn -= lx
+                wx = -lx
+            zn = zu
+            wz = 0.0
+            if zn < 0.0:
+                zn += lz
+                wz = lz
+            elif zn >= lz:
+                zn -= lz
+                wz = -lz
+            e_end = start[i + 1]
+            overlap = False
+            if wx == 0.0 and wz == 0.0:
+                for k in range(b + ROW_HEAD, e_end):
+                    dx = img[k, 0] - xn
+                    ddy = img[k, 1] - yn
+                    dz = img[k, 2] - zn
+                    if dx * dx + ddy * ddy + dz * dz < 1.0:
+                        overlap = True
+                        break
+            else:
+                # the trial crossed the periodic edge: images relative to the wrapped point,
+                # with the arithmetic of the cell search
+                for k in range(b + ROW_HEAD, e_end):
+                    j = nbr[k]
+                    sx = _image_shift(pos[j, 0] - xn, lx)
+                    sz = _image_shift(pos[j, 2] - zn, lz)
+                    dx = pos[j, 0] + sx - xn
+                    ddy = pos[j, 1] - yn
+                    dz = pos[j, 2] + sz - zn
+                    if dx * dx + ddy * ddy + dz * dz < 1.0:
+                        overlap = True
+                        break
+            if not overlap:
+                accepted += 1
+                window[1] += 1
+                if wx != 0.0 or wz != 0.0:
+                    # sphere i changed frame: its reference and the shifts of its pairs follow
+                    img[b + 1, 0] += wx
+                    img[b + 1, 2] += wz
+                    for k in range(b + ROW_HEAD, e_end):
+                        j = nbr[k]
+                        shx[k] += wx
+                        shz[k] += wz
+                        img[k, 0] = pos[j, 0] + shx[k]
+                        img[k, 2] = pos[j, 2] + shz[k]
+                        r = rev[k]
+                        shx[r] = -shx[k]
+                        shz[r] = -shz[k]
+                pos[i, 0] = xn
+                pos[i, 1] = yn
+                pos[i, 2] = zn
+                img[b, 0] = xn
+                img[b, 1] = yn
+                img[b, 2] = zn
+                for k in range(b + ROW_HEAD, e_end):
+                    r = rev[k]
+                    img[r, 0] = xn - shx[k]
+                    img[r, 1] = yn
+                    img[r, 2] = zn - shz[k]
+        window[0] += 1
+        if window[0] == adapt_interval:
+            if window[1] < adapt_acceptance * adapt_interval:
+                delta = max(delta * adapt_factor, delta_min)
+            window[0] = 0
+            window[1] = 0
+        s_hi, s_lo = pcg64_advance(s_hi, s_lo, jumps, ncol)
+        done += 1
+    state[0] = s_hi
+    state[1] = s_lo
+    return done, delta, accepted
+
+
+@njit(cache=True)
+def mc_steps_rows(pos, start, img, nbr, rev, shx, shz, state, jumps, ncol, steps, delta, beta, window,
+                  adapt_interval, adapt_factor, adapt_acceptance, delta_min, lx, lz, skin, margin):
+    """`steps` trial moves with the rule, decisions and random numbers of `mc_steps`,
+    the uniforms drawn from the PCG64 state `state` (advanced in place, `ncol` per trial),
+    overlaps tested against the neighbour rows, rebuilt whenever a trial position would
+    leave the skin.  Needs 2 sqrt(3) delta <= skin.
+
+    Returns (delta, accepted, rebuilds, skin, start, img, nbr, rev, shx, shz); rebuilt
+    rows get the skin `margin + 2 sqrt(3) delta` of the delta at the build."""
+    accepted = 0
+    rebuilds = 0
+    left = steps
+    while True:
+        half_skin2 = 0.25 * skin * skin
+        done, delta, acc = _rows_kernel(pos, start, img, nbr, rev, shx, shz, state, jumps, ncol, left, delta,
+                                        beta, window, adapt_interval, adapt_factor, adapt_acceptance,
+                                        delta_min, lx, lz, half_skin2)
+        accepted += acc
+        left -= done
+        if left == 0:
+            break
+        skin = margin + 2.0 * math.sqrt(3.0) * delta
+        start, img, nbr, rev, shx, shz = build_neighbour_rows(pos, lx, lz, skin)
+        rebuilds += 1
+    return delta, accepted, rebuilds, skin, start, img, nbr, rev, shx, shz
+
+
 def settle_monitor(pos, obs: ObservationParams):
     """The solids fraction a settle watches: bulk nu over [y_lo, h - margin], or the
     global nu where the bed is too thin for that region (tiny test beds)."""
@@ -156,9 +320,14 @@ def settle(pos, params: SettleParams, obs: ObservationParams, rng: np.random.Gen
         return res
     lx, lz = obs.lx, obs.lz
     wrap_lateral(pos, lx, lz)
-    geom = make_geometry(lx, lz, 0.0, float(pos[:, 1].max()) + 1.0, 1.0)
-    count, members, slot, cell_of = cells_for(pos, geom, CELL_CAPACITY)
     ncol = 4 if math.isinf(params.beta) else 5
+    # Two kernels with the same decisions and the same random numbers: the cell search
+    # with uniforms drawn by numpy in chunks while moves are long (the pour), the
+    # neighbour rows with the PCG64 stream drawn inside the kernel once
+    # delta <= ROW_DELTA_MAX (every tap settle from delta0 = 0.1).  delta never grows
+    # in a settle, so it switches at most once.
+    rows_ok = is_pcg64(rng) and neighbour_rows_fit(lx, lz, row_skin(ROW_DELTA_MAX))
+    cells = rows = None
     window = np.zeros(2, dtype=np.int64)
     delta = params.delta0
     previous = settle_monitor(pos, obs)
@@ -168,15 +337,32 @@ def settle(pos, params: SettleParams, obs: ObservationParams, rng: np.random.Gen
     while True:
         todo = min(params.check_interval, params.max_steps - res.steps)
         while todo > 0:
-            m = min(CHUNK, todo)
-            rnd = rng.random((m, ncol))
-            delta, acc, overflow = mc_steps(pos, geom, count, members, slot, cell_of, rnd, delta,
-                                            params.beta, window, params.adapt_interval,
-                                            params.adapt_factor, params.adapt_acceptance,
-                                            params.delta_min)
-            if overflow:
-                raise RuntimeError(f"cell capacity {CELL_CAPACITY} exceeded during the settle: "
-                                   "the configuration has overlapping spheres")
+            if rows_ok and delta <= ROW_DELTA_MAX:
+                if rows is None:
+                    skin = row_skin(delta)
+                    rows = build_neighbour_rows(pos, lx, lz, skin)
+                    words = pcg64_load(rng)
+                    jumps = pcg64_jumps(words, ncol)
+                out = mc_steps_rows(pos, *rows, words, jumps, ncol, todo, delta, params.beta, window,
+                                    params.adapt_interval, params.adapt_factor, params.adapt_acceptance,
+                                    params.delta_min, lx, lz, skin, ROW_MARGIN)
+                pcg64_store(rng, words)
+                delta, acc, nbuild, skin, rows = out[0], out[1], out[2], out[3], out[4:]
+                res.rebuilds += nbuild
+                m = todo
+            else:
+                if cells is None:
+                    geom = make_geometry(lx, lz, 0.0, float(pos[:, 1].max()) + 1.0, 1.0)
+                    cells = cells_for(pos, geom, CELL_CAPACITY)
+                m = min(CHUNK, todo)
+                rnd = rng.random((m, ncol))
+                delta, acc, overflow = mc_steps(pos, geom, *cells, rnd, delta,
+                                                params.beta, window, params.adapt_interval,
+                                                params.adapt_factor, params.adapt_acceptance,
+                                                params.delta_min)
+                if overflow:
+                    raise RuntimeError(f"cell capacity {CELL_CAPACITY} exceeded during the settle: "
+                                       "the configuration has overlapping spheres")
             res.accepted += acc
             res.steps += m
             todo -= m

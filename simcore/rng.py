@@ -14,3 +14,103 @@ def stage_rng(seed: int, stage: int) -> np.random.Generator:
     if seed < 0 or stage < 0:
         raise ValueError(f"seed and stage must be non-negative, got seed={seed}, stage={stage}")
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(int(stage),))))
+
+
+# ---------------------------------------------------------------------------
+# numpy's PCG64 stream, drawn inside compiled kernels.
+#
+# `Generator.random()` on a PCG64 bit generator advances the 128-bit LCG
+# s <- M s + c and returns (xsl_rr(s) >> 11) * 2^-53.  A kernel that needs k
+# uniforms per trial can hold the state itself: k steps at once are one
+# multiply-add with the constants M^k and c (M^(k-1) + ... + 1) (mod 2^128), so
+# the serial dependency is one 128-bit multiply per trial, and the uniforms a
+# trial does not look at are never formed.  The stream is bit for bit the one
+# `Generator.random` gives; `pcg64_load` / `pcg64_store` move the state between
+# the Generator and the kernel.
+
+from llvmlite import ir as _ir
+from numba import njit, types as _types
+from numba.extending import intrinsic as _intrinsic
+
+_PCG64_MULT = 0x2360ED051FC65DA44385DF649FCCF645
+_MASK64 = (1 << 64) - 1
+_MASK128 = (1 << 128) - 1
+
+
+def is_pcg64(rng):
+    return type(rng.bit_generator) is np.random.PCG64
+
+
+def pcg64_load(rng):
+    """The 128-bit state and increment of a PCG64 Generator as uint64 [s_hi, s_lo, c_hi, c_lo]."""
+    st = rng.bit_generator.state["state"]
+    s, c = int(st["state"]), int(st["inc"])
+    return np.array([s >> 64, s & _MASK64, c >> 64, c & _MASK64], dtype=np.uint64)
+
+
+def pcg64_store(rng, words):
+    """Put a state from `pcg64_load` (advanced by a kernel) back into the Generator."""
+    full = rng.bit_generator.state
+    full["state"]["state"] = (int(words[0]) << 64) | int(words[1])
+    rng.bit_generator.state = full
+
+
+def pcg64_jumps(inc_words, k):
+    """uint64 array (k + 1, 4): row m = [A_hi, A_lo, C_hi, C_lo] with s_m = A s_0 + C, m steps."""
+    c = (int(inc_words[2]) << 64) | int(inc_words[3])
+    out = np.zeros((k + 1, 4), dtype=np.uint64)
+    a, b = 1, 0
+    for m in range(k + 1):
+        out[m] = [a >> 64, a & _MASK64, b >> 64, b & _MASK64]
+        a, b = (a * _PCG64_MULT) & _MASK128, (b * _PCG64_MULT + c) & _MASK128
+    return out
+
+
+@_intrinsic
+def _muladd128(typingctx, s_hi, s_lo, a_hi, a_lo, c_hi, c_lo):
+    """(a * s + c) mod 2^128 on (hi, lo) uint64 pairs, in LLVM's native i128."""
+    u64 = _types.uint64
+    sig = _types.UniTuple(u64, 2)(u64, u64, u64, u64, u64, u64)
+
+    def codegen(context, builder, signature, args):
+        i128 = _ir.IntType(128)
+        i64 = _ir.IntType(64)
+        sixty_four = _ir.Constant(i128, 64)
+
+        def join(hi, lo):
+            return builder.or_(builder.shl(builder.zext(hi, i128), sixty_four), builder.zext(lo, i128))
+
+        r = builder.add(builder.mul(join(args[2], args[3]), join(args[0], args[1])), join(args[4], args[5]))
+        hi = builder.trunc(builder.lshr(r, sixty_four), i64)
+        lo = builder.trunc(r, i64)
+        return context.make_tuple(builder, signature.return_type, [hi, lo])
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def pcg64_advance(s_hi, s_lo, jumps, m):
+    """The state m steps after (s_hi, s_lo)."""
+    return _muladd128(s_hi, s_lo, jumps[m, 0], jumps[m, 1], jumps[m, 2], jumps[m, 3])
+
+
+@njit(cache=True, inline="always")
+def pcg64_uniform(s_hi, s_lo):
+    """The double numpy's Generator.random() returns when the state has just become (s_hi, s_lo)."""
+    x = s_hi ^ s_lo
+    rot = s_hi >> np.uint64(58)
+    out = (x >> rot) | (x << ((np.uint64(64) - rot) & np.uint64(63)))
+    # the 53-bit integer converts exactly through int64 (a cheaper instruction than from uint64)
+    return np.float64(np.int64(out >> np.uint64(11))) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True)
+def pcg64_fill(words, jumps, out):
+    """Fill `out` (1-D) as Generator.random(out.size) would, advancing `words` in place."""
+    s_hi = words[0]
+    s_lo = words[1]
+    for t in range(out.shape[0]):
+        s_hi, s_lo = pcg64_advance(s_hi, s_lo, jumps, 1)
+        out[t] = pcg64_uniform(s_hi, s_lo)
+    words[0] = s_hi
+    words[1] = s_lo

@@ -1,0 +1,153 @@
+"""The fast MC path changes no physics: the in-kernel PCG64 stream is numpy's, the
+neighbour rows never miss a neighbour, and a settle on the rows makes bit for bit the
+moves of the cell search with numpy's chunked uniforms."""
+import math
+
+import numpy as np
+import pytest
+
+from simcore import mc
+from simcore.cells import build_neighbour_rows, find_pairs, ROW_HEAD
+from simcore.mc import SettleParams, settle, tap_lift, tap_dilation, mc_steps_rows, row_skin
+from simcore.observables import ObservationParams
+from simcore.packings import random_placement
+from simcore.rng import stage_rng, pcg64_load, pcg64_store, pcg64_jumps, pcg64_fill
+
+OBS6 = ObservationParams(6.0, 6.0)
+
+
+@pytest.fixture(scope="module")
+def bed():
+    pos = random_placement(288, 6.0, 6.0, stage_rng(5, 0), 0.3)
+    settle(pos, SettleParams(delta0=0.5, check_interval=83_333, max_steps=20_000_000), OBS6, stage_rng(5, 0))
+    return pos
+
+
+def test_the_kernel_stream_is_numpys_generator_random():
+    rng, twin = stage_rng(3, 7), stage_rng(3, 7)
+    rng.random(5)
+    twin.random(5)
+    words = pcg64_load(rng)
+    out = np.empty(10_001)
+    pcg64_fill(words, pcg64_jumps(words, 5), out)
+    pcg64_store(rng, words)
+    assert np.array_equal(out, twin.random(10_001))
+    assert np.array_equal(rng.random(7), twin.random(7))      # the Generator carries on where numpy would
+
+
+def test_a_jump_of_k_steps_is_k_single_steps():
+    words = pcg64_load(stage_rng(1, 2))
+    jumps = pcg64_jumps(words, 5)
+    for k in range(6):
+        stepped = words.copy()
+        pcg64_fill(stepped, jumps, np.empty(k))
+        assert np.array_equal(stepped[:2], pcg64_advance_py(words, jumps, k))
+
+
+def pcg64_advance_py(words, jumps, m):
+    a = (int(jumps[m, 0]) << 64) | int(jumps[m, 1])
+    c = (int(jumps[m, 2]) << 64) | int(jumps[m, 3])
+    s = (int(words[0]) << 64) | int(words[1])
+    s = (a * s + c) % (1 << 128)
+    return np.array([s >> 64, s & ((1 << 64) - 1)], dtype=np.uint64)
+
+
+def _row_pairs(start, nbr):
+    pairs = set()
+    for i in range(start.size - 1):
+        for e in range(start[i] + ROW_HEAD, start[i + 1]):
+            pairs.add((i, int(nbr[e])))
+    return pairs
+
+
+def test_rows_hold_every_pair_within_the_list_radius_with_consistent_images(bed):
+    skin = row_skin(0.05)
+    start, img, nbr, rev, shx, shz = build_neighbour_rows(bed, 6.0, 6.0, skin)
+    i, j = find_pairs(bed, 6.0, 6.0, 1.0 + skin)
+    expected = set(zip(i.tolist(), j.tolist())) | set(zip(j.tolist(), i.tolist()))
+    assert _row_pairs(start, nbr) == expected
+    for a in range(bed.shape[0]):
+        b = start[a]
+        assert np.array_equal(img[b], bed[a]) and np.array_equal(img[b + 1], bed[a])
+        for e in range(b + ROW_HEAD, start[a + 1]):
+            k = nbr[e]
+            assert np.array_equal(img[e], bed[k] + [shx[e], 0.0, shz[e]])
+            assert nbr[rev[e]] == a and rev[rev[e]] == e and shx[rev[e]] == -shx[e]
+        d2 = ((img[b + ROW_HEAD:start[a + 1]] - bed[a]) ** 2).sum(axis=1)
+        assert np.all(np.diff(d2) >= 0)                       # nearest first
+
+
+def _brute_force_overlaps(pos, i, x, y, z, lx, lz):
+    d = pos - [x, y, z]
+    d[:, 0] -= lx * np.rint(d[:, 0] / lx)
+    d[:, 2] -= lz * np.rint(d[:, 2] / lz)
+    r2 = (d * d).sum(axis=1)
+    r2[i] = np.inf
+    return bool((r2 < 1.0).any())
+
+
+@pytest.mark.parametrize("delta", [0.1, 0.02])
+def test_every_row_decision_is_the_brute_force_overlap_decision(bed, delta):
+    """One trial per call, each checked against all spheres; the bed is lifted so that
+    moves are accepted, rows get rebuilt and spheres cross the periodic edges."""
+    pos = bed.copy()
+    tap_lift(pos, 0.3)
+    skin = row_skin(delta)
+    rows = build_neighbour_rows(pos, 6.0, 6.0, skin)
+    rng = stage_rng(11, 1)
+    words = pcg64_load(rng)
+    jumps = pcg64_jumps(words, 4)
+    window = np.zeros(2, dtype=np.int64)
+    accepted = rejected_overlap = rebuilds = crossings = 0
+    for _ in range(15000):
+        u = np.empty(4)
+        pcg64_fill(words.copy(), jumps, u)              # the trial's uniforms, without consuming them
+        i = int(u[0] * pos.shape[0])
+        x = (pos[i, 0] + delta * (1 - 2 * u[1])) % 6.0
+        y = pos[i, 1] + delta * (1 - 2 * u[2])
+        z = (pos[i, 2] + delta * (1 - 2 * u[3])) % 6.0
+        before = pos[i].copy()
+        out = mc_steps_rows(pos, *rows, words, jumps, 4, 1, delta, math.inf, window, 10**9, 1.0, 0.5,
+                            1e-3, 6.0, 6.0, skin, mc.ROW_MARGIN)
+        skin, rows = out[3], out[4:]
+        rebuilds += out[2]
+        moved = not np.array_equal(pos[i], before)
+        crossings += moved and (abs(pos[i, 0] - before[0]) > 3 or abs(pos[i, 2] - before[2]) > 3)
+        if y > before[1] or y < 0.5:
+            assert not moved
+            continue
+        overlap = _brute_force_overlaps(pos, i, x, y, z, 6.0, 6.0)   # sphere i itself is left out
+        assert moved == (not overlap)
+        accepted += moved
+        rejected_overlap += overlap
+    assert accepted > 100 and rejected_overlap > 100 and rebuilds > 0 and crossings > 0
+
+
+def _settle_both_ways(pos, params, seed, monkeypatch):
+    rows_pos, cells_pos = pos.copy(), pos.copy()
+    rows_rng, cells_rng = stage_rng(seed, 1), stage_rng(seed, 1)
+    a = settle(rows_pos, params, OBS6, rows_rng)
+    with monkeypatch.context() as m:
+        m.setattr(mc, "ROW_DELTA_MAX", -1.0)           # the cell search all the way
+        b = settle(cells_pos, params, OBS6, cells_rng)
+    return (rows_pos, a, rows_rng), (cells_pos, b, cells_rng)
+
+
+@pytest.mark.parametrize("beta, tap", [(math.inf, "lift"), (math.inf, "dilation"), (4.0, "lift")])
+def test_a_settle_on_the_rows_is_bit_for_bit_the_cell_search(bed, monkeypatch, beta, tap):
+    pos = bed.copy()
+    tap_lift(pos, 0.4) if tap == "lift" else tap_dilation(pos, 1.04)
+    params = SettleParams(beta=beta, check_interval=83_333, max_steps=2_000_000)
+    (p1, r1, g1), (p2, r2, g2) = _settle_both_ways(pos, params, 3, monkeypatch)
+    assert r1.rebuilds > 0 and r2.rebuilds == 0     # the rows path really ran, and was rebuilt
+    assert np.array_equal(p1, p2)
+    assert (r1.steps, r1.accepted, r1.delta, r1.history) == (r2.steps, r2.accepted, r2.delta, r2.history)
+    assert np.array_equal(g1.random(4), g2.random(4))   # both left the stream at the same place
+
+
+def test_a_pour_switching_from_cells_to_rows_is_bit_for_bit_the_cell_search(monkeypatch):
+    pos = random_placement(288, 6.0, 6.0, stage_rng(8, 0), 0.3)
+    params = SettleParams(delta0=0.5, check_interval=83_333, max_steps=4_000_000)
+    (p1, r1, _), (p2, r2, _) = _settle_both_ways(pos, params, 8, monkeypatch)
+    assert r1.delta < mc.ROW_DELTA_MAX < params.delta0    # it did switch
+    assert np.array_equal(p1, p2) and r1.accepted == r2.accepted
