@@ -235,23 +235,34 @@ def find_pairs(pos, lx, lz, rc, capacity=32):
 # ---------------------------------------------------------------------------
 # Neighbour rows: a Verlet list for moves of one sphere at a time (MC).
 #
-# Row i is a contiguous run of 3-vectors `img[start[i]:start[i+1]]`: first the
-# sphere's own position, then its position when the rows were built (the
-# reference of the skin test), then the periodic image of every sphere whose
-# centre was within 1 + skin of it at the build, nearest first, in the frame of
-# sphere i (image = position + (shx, 0, shz), shifts 0 or +-L).  A trial move of
-# i reads its row and nothing else.  The rows hold copies: when a sphere moves,
-# the entries for it in its neighbours' rows are rewritten through `rev` (the
-# entry of the same pair seen from the other end).  `nbr` names the sphere of
-# each entry (for the head rows: i itself).
+# Row i is a run of 3-vectors in `img` from start[i]: first the sphere's own
+# position, then its reference position (where it was when its row was last
+# made), then the periodic images of its `deg[i]` listed neighbours in the frame
+# of sphere i (image = position + (shx, 0, shz), shifts 0 or +-L), up to a
+# capacity start[i+1] - start[i].  A trial move of i reads its row and nothing
+# else.  The rows hold copies: when a sphere moves, the entries for it in its
+# neighbours' rows are rewritten through `rev` (the entry of the same pair seen
+# from the other end).  `nbr` names the sphere of each entry.
 #
-# Exactness: a pair missing from the rows was more than 1 + skin apart at the
-# build; as long as every sphere (and every trial position) stays within skin/2
-# of its reference, such a pair is more than 1 apart.  The rows need the box to
-# be at least 3 (1 + skin) wide, so that a sphere sees at most one image of any
-# other within reach (`neighbour_rows_fit`).
+# Exactness.  Invariant: a pair that is not listed has references more than
+# 1 + skin apart, and every sphere and every trial position stays within skin/2
+# of its own reference.  Then an unlisted pair is more than 1 apart.  A trial
+# that would leave its sphere's skin ball first re-references that one sphere
+# (`rereference`): its pairs leave their partners' rows, its reference becomes
+# its position, and every sphere whose reference lies within 1 + skin of it (a
+# cell grid of the references finds them) is listed at both ends.  So the rows
+# follow the bed sphere by sphere, at the cost of one local search per sphere
+# that has drifted skin/2, never a rebuild of the whole list; a full build
+# happens only when a row runs out of room or the caller wants a smaller skin.
+# The rows need the box to be at least 3 (1 + skin) wide, so that a sphere sees
+# at most one image of any other within reach (`neighbour_rows_fit`).
+#
+# Rows are nearest first when built (a trial move that overlaps usually
+# overlaps a touching neighbour); pairs added later go to the end.
 
 ROW_HEAD = 2      # entries before the neighbours: current position, reference position
+ROW_SLACK = 6     # free entries per row for pairs made by re-referencing
+REF_CELL_CAPACITY = 64
 
 
 def neighbour_rows_fit(lx, lz, skin):
@@ -307,15 +318,16 @@ def _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, out_
 
 
 @njit(cache=True)
-def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets):
+def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, slack):
     n = pos.shape[0]
     start = np.empty(n + 1, dtype=np.int32)
+    deg = np.empty(n, dtype=np.int32)
     start[0] = 0
     for i in range(n):
-        start[i + 1] = start[i] + ROW_HEAD + nb_count[i]
+        start[i + 1] = start[i] + ROW_HEAD + nb_count[i] + slack
     e_total = start[n]
-    img = np.empty((e_total, 3))
-    nbr = np.empty(e_total, dtype=np.int32)
+    img = np.zeros((e_total, 3))
+    nbr = np.full(e_total, -1, dtype=np.int32)
     rev = np.full(e_total, -1, dtype=np.int32)
     shx = np.zeros(e_total)
     shz = np.zeros(e_total)
@@ -326,9 +338,9 @@ def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets):
             img[b + h, 1] = pos[i, 1]
             img[b + h, 2] = pos[i, 2]
             nbr[b + h] = i
-        # nearest first: a trial move that overlaps usually overlaps a touching neighbour
         o = offsets[i]
         m = nb_count[i]
+        deg[i] = m
         for q in range(1, m):          # insertion sort of the short candidate run by distance
             d2 = cand_d2[o + q]
             j = cand_j[o + q]
@@ -356,19 +368,21 @@ def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets):
             img[e, 1] = pos[j, 1]
             img[e, 2] = pos[j, 2] + cand_sz[src]
     for i in range(n):
-        for e in range(start[i] + ROW_HEAD, start[i + 1]):
+        for e in range(start[i] + ROW_HEAD, start[i] + ROW_HEAD + deg[i]):
             j = nbr[e]
-            for f in range(start[j] + ROW_HEAD, start[j + 1]):
+            for f in range(start[j] + ROW_HEAD, start[j] + ROW_HEAD + deg[j]):
                 if nbr[f] == i:
                     rev[e] = f
                     break
-    return start, img, nbr, rev, shx, shz
+    return start, deg, img, nbr, rev, shx, shz
 
 
 @njit(cache=True)
 def build_neighbour_rows(pos, lx, lz, skin):
-    """Neighbour rows (start, img, nbr, rev, shx, shz) of the laterally wrapped unit
-    spheres `pos` with list radius 1 + skin.  The box must satisfy neighbour_rows_fit."""
+    """Neighbour rows of the laterally wrapped unit spheres `pos`, list radius 1 + skin:
+    (start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of), the last
+    five the cell grid of the references (`grid` its geometry).  The box must satisfy
+    neighbour_rows_fit."""
     n = pos.shape[0]
     rc = 1.0 + skin
     y_lo = pos[0, 1]
@@ -381,10 +395,9 @@ def build_neighbour_rows(pos, lx, lz, skin):
     span = max(y_hi + rc - y_lo, rc)
     ny = max(1, int(span // rc))
     geom = np.array([nx, ny, nz, lx / nx, span / ny, lz / nz, y_lo, lx, lz], dtype=np.float64)
-    # unit spheres: at most ~22 centres in a cell of side 1.5
-    count, members, slot, cell_of, bad = build_cells(pos, geom, 48)
+    count, members, slot, cell_of, bad = build_cells(pos, geom, REF_CELL_CAPACITY)
     if bad >= 0:
-        raise RuntimeError("neighbour rows: a cell holds more than 48 centres (overlapping spheres?)")
+        raise RuntimeError("neighbour rows: a cell holds more than 64 centres (overlapping spheres?)")
     nb_count = np.zeros(n, dtype=np.int64)
     dummy_i = np.empty(0, dtype=np.int32)
     dummy_f = np.empty(0)
@@ -400,4 +413,157 @@ def build_neighbour_rows(pos, lx, lz, skin):
     cand_d2 = np.empty(total)
     _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, cand_j, cand_sx, cand_sz,
                           cand_d2, offsets, True)
-    return _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets)
+    start, deg, img, nbr, rev, shx, shz = _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2,
+                                                         offsets, ROW_SLACK)
+    return start, deg, img, nbr, rev, shx, shz, geom, count, members, slot, cell_of
+
+
+@njit(cache=True, inline="always")
+def _nearest_shift(d, length):
+    if d > 0.5 * length:
+        return -length
+    if d < -0.5 * length:
+        return length
+    return 0.0
+
+
+@njit(cache=True)
+def _ref_cell(i, img, start, geom):
+    """Grid cell of sphere i's reference (kept in i's frame, so wrapped here)."""
+    r = start[i] + 1
+    lx = geom[7]
+    lz = geom[8]
+    x = img[r, 0] % lx
+    z = img[r, 2] % lz
+    if x >= lx:
+        x = 0.0
+    if z >= lz:
+        z = 0.0
+    return cell_of_point(x, img[r, 1], z, geom)
+
+
+@njit(cache=True)
+def rereference(i, pos, start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of, skin):
+    """Make sphere i's current position its reference and list again every sphere whose
+    reference lies within 1 + skin of it (see the invariant above).  Returns False if a
+    row or a grid cell ran out of room (then the rows must be built afresh)."""
+    b = start[i]
+    # its pairs leave the partners' rows (the partner's last entry fills the hole)
+    for k in range(b + ROW_HEAD, b + ROW_HEAD + deg[i]):
+        j = nbr[k]
+        r = rev[k]
+        last = start[j] + ROW_HEAD + deg[j] - 1
+        if r != last:
+            img[r, 0] = img[last, 0]
+            img[r, 1] = img[last, 1]
+            img[r, 2] = img[last, 2]
+            nbr[r] = nbr[last]
+            rev[r] = rev[last]
+            shx[r] = shx[last]
+            shz[r] = shz[last]
+            rev[rev[r]] = r
+        deg[j] -= 1
+    deg[i] = 0
+    img[b + 1, 0] = img[b, 0]
+    img[b + 1, 1] = img[b, 1]
+    img[b + 1, 2] = img[b, 2]
+    c = _ref_cell(i, img, start, grid)
+    if c != cell_of[i]:
+        cell_remove(i, count, members, slot, cell_of)
+        if not cell_insert(i, c, count, members, slot, cell_of):
+            return False
+    nx = int(grid[0])
+    ny = int(grid[1])
+    nz = int(grid[2])
+    lx = grid[7]
+    lz = grid[8]
+    rc2 = (1.0 + skin) * (1.0 + skin)
+    ix = c % nx
+    iz = (c // nx) % nz
+    iy = c // (nx * nz)
+    xi = img[b + 1, 0]
+    yi = img[b + 1, 1]
+    zi = img[b + 1, 2]
+    for oy in range(-1, 2):
+        jy = iy + oy
+        if jy < 0 or jy >= ny:
+            continue
+        for oz in range(-1, 2):
+            jz, _ = wrap_cell(iz + oz, nz, lz)
+            for ox in range(-1, 2):
+                jx, _ = wrap_cell(ix + ox, nx, lx)
+                cc = (jy * nz + jz) * nx + jx
+                for m in range(count[cc]):
+                    j = members[cc, m]
+                    if j == i:
+                        continue
+                    rj = start[j] + 1
+                    dx = img[rj, 0] - xi
+                    dx += _nearest_shift(dx, lx)
+                    dy = img[rj, 1] - yi
+                    dz = img[rj, 2] - zi
+                    dz += _nearest_shift(dz, lz)
+                    if dx * dx + dy * dy + dz * dz > rc2:
+                        continue
+                    p = b + ROW_HEAD + deg[i]
+                    q = start[j] + ROW_HEAD + deg[j]
+                    if p >= start[i + 1] or q >= start[j + 1]:
+                        return False
+                    # the image of j nearest to i, from the current (wrapped) positions
+                    sx = _nearest_shift(pos[j, 0] - pos[i, 0], lx)
+                    sz = _nearest_shift(pos[j, 2] - pos[i, 2], lz)
+                    img[p, 0] = pos[j, 0] + sx
+                    img[p, 1] = pos[j, 1]
+                    img[p, 2] = pos[j, 2] + sz
+                    nbr[p] = j
+                    shx[p] = sx
+                    shz[p] = sz
+                    img[q, 0] = pos[i, 0] - sx
+                    img[q, 1] = pos[i, 1]
+                    img[q, 2] = pos[i, 2] - sz
+                    nbr[q] = i
+                    shx[q] = -sx
+                    shz[q] = -sz
+                    rev[p] = q
+                    rev[q] = p
+                    deg[i] += 1
+                    deg[j] += 1
+    # nearest first in its own row
+    e0 = b + ROW_HEAD
+    for q in range(e0 + 1, e0 + deg[i]):
+        p = q
+        while p > e0 and _d2(img, b, p - 1) > _d2(img, b, p):
+            _swap_entries(p - 1, p, img, nbr, rev, shx, shz)
+            p -= 1
+    return True
+
+
+@njit(cache=True, inline="always")
+def _d2(img, b, e):
+    dx = img[e, 0] - img[b, 0]
+    dy = img[e, 1] - img[b, 1]
+    dz = img[e, 2] - img[b, 2]
+    return dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True)
+def _swap_entries(e, f, img, nbr, rev, shx, shz):
+    """Swap two entries of one row, keeping the partners' back references."""
+    for a in range(3):
+        t = img[e, a]
+        img[e, a] = img[f, a]
+        img[f, a] = t
+    t_n = nbr[e]
+    nbr[e] = nbr[f]
+    nbr[f] = t_n
+    t_r = rev[e]
+    rev[e] = rev[f]
+    rev[f] = t_r
+    t_x = shx[e]
+    shx[e] = shx[f]
+    shx[f] = t_x
+    t_z = shz[e]
+    shz[e] = shz[f]
+    shz[f] = t_z
+    rev[rev[e]] = e
+    rev[rev[f]] = f

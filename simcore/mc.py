@@ -26,7 +26,7 @@ from numba import njit
 
 from .box import wrap_lateral
 from .cells import (make_geometry, cells_for, cell_of_point, cell_insert, cell_remove, find_pairs,
-                    unit_sphere_overlaps, build_neighbour_rows, neighbour_rows_fit, ROW_HEAD)
+                    unit_sphere_overlaps, build_neighbour_rows, neighbour_rows_fit, rereference, ROW_HEAD)
 from .rng import is_pcg64, pcg64_load, pcg64_store, pcg64_jumps, pcg64_advance, pcg64_uniform
 from .packings import random_placement, fcc_crystal
 from .observables import ObservationParams, free_surface_height, slab_solid_volume, SPHERE_VOLUME, MIN_REGION
@@ -86,6 +86,7 @@ class SettleResult:
     budget_hit: bool = False
     checks: int = 0
     rebuilds: int = 0             # builds of the neighbour rows after the first
+    rereferenced: int = 0         # spheres whose rows were remade (they drifted skin/2)
     monitor: float = math.nan     # the solids fraction at the last check
     history: list = field(default_factory=list)  # (steps, monitor, mean height, delta) per check
 
@@ -159,11 +160,14 @@ def _image_shift(d, length):
 
 
 @njit(cache=True)
-def _rows_kernel(pos, start, img, nbr, rev, shx, shz, state, jumps, ncol, steps, delta, beta, window,
-                 adapt_interval, adapt_factor, adapt_acceptance, delta_min, lx, lz, half_skin2):
-    """Up to `steps` trial moves on the neighbour rows.  Returns (done, delta, accepted):
-    done < steps when trial `done` would leave the skin (that trial is not consumed; the
-    rows must be rebuilt first)."""
+def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of, state, jumps,
+                 ncol, steps, delta, beta, window, adapt_interval, adapt_factor, adapt_acceptance, delta_min,
+                 lx, lz, skin):
+    """Up to `steps` trial moves on the neighbour rows.  Returns (done, delta, accepted,
+    rereferenced): done < steps when trial `done` found no room to re-reference its sphere
+    (that trial is not consumed; the rows must be built afresh first)."""
+    half_skin2 = 0.25 * skin * skin
+    rereferenced = 0
     n = pos.shape[0]
     finite_beta = beta < np.inf
     s_hi = state[0]
@@ -193,7 +197,10 @@ def _rows_kernel(pos, start, img, nbr, rev, shx, shz, state, jumps, ncol, steps,
             ey = yn - img[b + 1, 1]
             ez = zu - img[b + 1, 2]
             if ex * ex + ey * ey + ez * ez > half_skin2:
-                break
+                if not rereference(i, pos, start, deg, img, nbr, rev, shx, shz, grid, count, members, slot,
+                                   cell_of, skin):
+                    break
+                rereferenced += 1
             xn = xu
             wx = 0.0
             if xn < 0.0:
@@ -210,7 +217,7 @@ def _rows_kernel(pos, start, img, nbr, rev, shx, shz, state, jumps, ncol, steps,
             elif zn >= lz:
                 zn -= lz
                 wz = -lz
-            e_end = start[i + 1]
+            e_end = b + ROW_HEAD + deg[i]
             overlap = False
             if wx == 0.0 and wz == 0.0:
                 for k in range(b + ROW_HEAD, e_end):
@@ -270,35 +277,43 @@ def _rows_kernel(pos, start, img, nbr, rev, shx, shz, state, jumps, ncol, steps,
         done += 1
     state[0] = s_hi
     state[1] = s_lo
-    return done, delta, accepted
+    return done, delta, accepted, rereferenced
 
 
 @njit(cache=True)
-def mc_steps_rows(pos, start, img, nbr, rev, shx, shz, state, jumps, ncol, steps, delta, beta, window,
+def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
                   adapt_interval, adapt_factor, adapt_acceptance, delta_min, lx, lz, skin, margin):
     """`steps` trial moves with the rule, decisions and random numbers of `mc_steps`,
     the uniforms drawn from the PCG64 state `state` (advanced in place, `ncol` per trial),
-    overlaps tested against the neighbour rows, rebuilt whenever a trial position would
-    leave the skin.  Needs 2 sqrt(3) delta <= skin.
+    overlaps tested against the neighbour rows `rows` (from build_neighbour_rows, with
+    list radius 1 + skin).  Needs 2 sqrt(3) delta <= skin - margin.  The rows are built
+    afresh if a row runs out of room, or, at the start, if delta has shrunk so far
+    that the skin `margin + 2 sqrt(3) delta` would be under 3/4 of the present one.
 
-    Returns (delta, accepted, rebuilds, skin, start, img, nbr, rev, shx, shz); rebuilt
-    rows get the skin `margin + 2 sqrt(3) delta` of the delta at the build."""
+    Returns (delta, accepted, builds, rereferenced, skin, rows)."""
     accepted = 0
-    rebuilds = 0
+    builds = 0
+    rereferenced = 0
     left = steps
+    if margin + 2.0 * math.sqrt(3.0) * delta < 0.75 * skin:
+        skin = margin + 2.0 * math.sqrt(3.0) * delta
+        rows = build_neighbour_rows(pos, lx, lz, skin)
+        builds += 1
     while True:
-        half_skin2 = 0.25 * skin * skin
-        done, delta, acc = _rows_kernel(pos, start, img, nbr, rev, shx, shz, state, jumps, ncol, left, delta,
-                                        beta, window, adapt_interval, adapt_factor, adapt_acceptance,
-                                        delta_min, lx, lz, half_skin2)
+        start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of = rows
+        done, delta, acc, rr = _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
+                                            slot, cell_of, state, jumps, ncol, left, delta, beta, window,
+                                            adapt_interval, adapt_factor, adapt_acceptance, delta_min,
+                                            lx, lz, skin)
         accepted += acc
+        rereferenced += rr
         left -= done
         if left == 0:
             break
         skin = margin + 2.0 * math.sqrt(3.0) * delta
-        start, img, nbr, rev, shx, shz = build_neighbour_rows(pos, lx, lz, skin)
-        rebuilds += 1
-    return delta, accepted, rebuilds, skin, start, img, nbr, rev, shx, shz
+        rows = build_neighbour_rows(pos, lx, lz, skin)
+        builds += 1
+    return delta, accepted, builds, rereferenced, skin, rows
 
 
 def settle_monitor(pos, obs: ObservationParams):
@@ -343,12 +358,12 @@ def settle(pos, params: SettleParams, obs: ObservationParams, rng: np.random.Gen
                     rows = build_neighbour_rows(pos, lx, lz, skin)
                     words = pcg64_load(rng)
                     jumps = pcg64_jumps(words, ncol)
-                out = mc_steps_rows(pos, *rows, words, jumps, ncol, todo, delta, params.beta, window,
-                                    params.adapt_interval, params.adapt_factor, params.adapt_acceptance,
-                                    params.delta_min, lx, lz, skin, ROW_MARGIN)
+                delta, acc, nbuild, nref, skin, rows = mc_steps_rows(
+                    pos, rows, words, jumps, ncol, todo, delta, params.beta, window, params.adapt_interval,
+                    params.adapt_factor, params.adapt_acceptance, params.delta_min, lx, lz, skin, ROW_MARGIN)
                 pcg64_store(rng, words)
-                delta, acc, nbuild, skin, rows = out[0], out[1], out[2], out[3], out[4:]
                 res.rebuilds += nbuild
+                res.rereferenced += nref
                 m = todo
             else:
                 if cells is None:

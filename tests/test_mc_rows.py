@@ -52,29 +52,73 @@ def pcg64_advance_py(words, jumps, m):
     return np.array([s >> 64, s & ((1 << 64) - 1)], dtype=np.uint64)
 
 
-def _row_pairs(start, nbr):
+def _row_pairs(start, deg, nbr):
     pairs = set()
     for i in range(start.size - 1):
-        for e in range(start[i] + ROW_HEAD, start[i + 1]):
+        for e in range(start[i] + ROW_HEAD, start[i] + ROW_HEAD + deg[i]):
             pairs.add((i, int(nbr[e])))
     return pairs
 
 
-def test_rows_hold_every_pair_within_the_list_radius_with_consistent_images(bed):
+def _check_rows(pos, rows, skin, lx=6.0, lz=6.0):
+    """The invariant of the rows: listed both ways with consistent images and back
+    references, every pair whose references are within 1 + skin listed, every sphere
+    within skin/2 of its reference."""
+    start, deg, img, nbr, rev, shx, shz = rows[:7]
+    n = pos.shape[0]
+    ref = np.array([img[start[a] + 1] for a in range(n)])
+    ref[:, 0] %= lx
+    ref[:, 2] %= lz
+    i, j = find_pairs(ref, lx, lz, 1.0 + skin)
+    needed = set(zip(i.tolist(), j.tolist())) | set(zip(j.tolist(), i.tolist()))
+    listed = _row_pairs(start, deg, nbr)
+    assert needed <= listed
+    for a in range(n):
+        b = start[a]
+        assert np.array_equal(img[b], pos[a])
+        drift = img[b] - img[b + 1]
+        assert (drift ** 2).sum() <= 0.25 * skin ** 2
+        for e in range(b + ROW_HEAD, b + ROW_HEAD + deg[a]):
+            k = nbr[e]
+            assert np.array_equal(img[e], pos[k] + [shx[e], 0.0, shz[e]])
+            assert nbr[rev[e]] == a and rev[rev[e]] == e and shx[rev[e]] == -shx[e]
+            assert ((img[e] - img[b]) ** 2).sum() < (1.0 + 2.0 * skin) ** 2     # the nearest image
+    return listed
+
+
+def test_fresh_rows_hold_exactly_the_pairs_within_the_list_radius_nearest_first(bed):
     skin = row_skin(0.05)
-    start, img, nbr, rev, shx, shz = build_neighbour_rows(bed, 6.0, 6.0, skin)
+    rows = build_neighbour_rows(bed, 6.0, 6.0, skin)
+    listed = _check_rows(bed, rows, skin)
     i, j = find_pairs(bed, 6.0, 6.0, 1.0 + skin)
-    expected = set(zip(i.tolist(), j.tolist())) | set(zip(j.tolist(), i.tolist()))
-    assert _row_pairs(start, nbr) == expected
+    assert listed == set(zip(i.tolist(), j.tolist())) | set(zip(j.tolist(), i.tolist()))
+    start, deg, img = rows[0], rows[1], rows[2]
     for a in range(bed.shape[0]):
         b = start[a]
-        assert np.array_equal(img[b], bed[a]) and np.array_equal(img[b + 1], bed[a])
-        for e in range(b + ROW_HEAD, start[a + 1]):
-            k = nbr[e]
-            assert np.array_equal(img[e], bed[k] + [shx[e], 0.0, shz[e]])
-            assert nbr[rev[e]] == a and rev[rev[e]] == e and shx[rev[e]] == -shx[e]
-        d2 = ((img[b + ROW_HEAD:start[a + 1]] - bed[a]) ** 2).sum(axis=1)
-        assert np.all(np.diff(d2) >= 0)                       # nearest first
+        d2 = ((img[b + ROW_HEAD:b + ROW_HEAD + deg[a]] - bed[a]) ** 2).sum(axis=1)
+        assert np.all(np.diff(d2) >= 0)
+
+
+def test_rows_keep_their_invariant_while_spheres_are_re_referenced(bed):
+    """A lifted bed falls for a while: many spheres drift out of their skin and are
+    re-referenced one by one; the rows stay complete and consistent."""
+    pos = bed.copy()
+    tap_lift(pos, 0.4)
+    delta = 0.1
+    skin = row_skin(delta)
+    rows = build_neighbour_rows(pos, 6.0, 6.0, skin)
+    rng = stage_rng(12, 1)
+    words = pcg64_load(rng)
+    jumps = pcg64_jumps(words, 4)
+    window = np.zeros(2, dtype=np.int64)
+    rereferenced = 0
+    for _ in range(5):
+        delta, acc, builds, nref, skin, rows = mc_steps_rows(pos, rows, words, jumps, 4, 200_000, delta, math.inf,
+                                                             window, 10**9, 1.0, 0.5, 1e-3, 6.0, 6.0, skin,
+                                                             mc.ROW_MARGIN)
+        rereferenced += nref
+        _check_rows(pos, rows, skin)
+    assert rereferenced > 100
 
 
 def _brute_force_overlaps(pos, i, x, y, z, lx, lz):
@@ -95,6 +139,7 @@ def test_every_row_decision_is_the_brute_force_overlap_decision(bed, delta):
     skin = row_skin(delta)
     rows = build_neighbour_rows(pos, 6.0, 6.0, skin)
     rng = stage_rng(11, 1)
+    rereferenced = 0
     words = pcg64_load(rng)
     jumps = pcg64_jumps(words, 4)
     window = np.zeros(2, dtype=np.int64)
@@ -107,10 +152,10 @@ def test_every_row_decision_is_the_brute_force_overlap_decision(bed, delta):
         y = pos[i, 1] + delta * (1 - 2 * u[2])
         z = (pos[i, 2] + delta * (1 - 2 * u[3])) % 6.0
         before = pos[i].copy()
-        out = mc_steps_rows(pos, *rows, words, jumps, 4, 1, delta, math.inf, window, 10**9, 1.0, 0.5,
-                            1e-3, 6.0, 6.0, skin, mc.ROW_MARGIN)
-        skin, rows = out[3], out[4:]
-        rebuilds += out[2]
+        _, _, builds, nref, skin, rows = mc_steps_rows(pos, rows, words, jumps, 4, 1, delta, math.inf, window,
+                                                       10**9, 1.0, 0.5, 1e-3, 6.0, 6.0, skin, mc.ROW_MARGIN)
+        rebuilds += builds
+        rereferenced += nref
         moved = not np.array_equal(pos[i], before)
         crossings += moved and (abs(pos[i, 0] - before[0]) > 3 or abs(pos[i, 2] - before[2]) > 3)
         if y > before[1] or y < 0.5:
@@ -120,7 +165,7 @@ def test_every_row_decision_is_the_brute_force_overlap_decision(bed, delta):
         assert moved == (not overlap)
         accepted += moved
         rejected_overlap += overlap
-    assert accepted > 100 and rejected_overlap > 100 and rebuilds > 0 and crossings > 0
+    assert accepted > 100 and rejected_overlap > 100 and rereferenced > 0 and crossings > 0
 
 
 def _settle_both_ways(pos, params, seed, monkeypatch):
@@ -139,7 +184,7 @@ def test_a_settle_on_the_rows_is_bit_for_bit_the_cell_search(bed, monkeypatch, b
     tap_lift(pos, 0.4) if tap == "lift" else tap_dilation(pos, 1.04)
     params = SettleParams(beta=beta, check_interval=83_333, max_steps=2_000_000)
     (p1, r1, g1), (p2, r2, g2) = _settle_both_ways(pos, params, 3, monkeypatch)
-    assert r1.rebuilds > 0 and r2.rebuilds == 0     # the rows path really ran, and was rebuilt
+    assert r1.rereferenced > 0 and r2.rereferenced == 0     # the rows path really ran, and moved on
     assert np.array_equal(p1, p2)
     assert (r1.steps, r1.accepted, r1.delta, r1.history) == (r2.steps, r2.accepted, r2.delta, r2.history)
     assert np.array_equal(g1.random(4), g2.random(4))   # both left the stream at the same place
