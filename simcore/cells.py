@@ -14,7 +14,10 @@ overflows is reported, never silently truncated.
 `geom` is a float64 array [nx, ny, nz, hx, hy, hz, y0, lx, lz].
 """
 import numpy as np
-from numba import njit
+from llvmlite import ir as _ir
+from numba import njit, types as _types
+from numba.core import cgutils as _cgutils
+from numba.extending import intrinsic as _intrinsic
 
 
 def make_geometry(lx, lz, y_lo, y_hi, min_cell):
@@ -567,3 +570,28 @@ def _swap_entries(e, f, img, nbr, rev, shx, shz):
     shz[f] = t_z
     rev[rev[e]] = e
     rev[rev[f]] = f
+
+
+@_intrinsic
+def prefetch_row(typingctx, arr, row):
+    """Ask the CPU to start loading the three cache lines from arr[row, 0] (a 2-D
+    C-contiguous array); no effect on results.  Used to fetch the neighbour row of a
+    trial a few trials ahead, while the present one is decided."""
+    sig = _types.void(arr, row)
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        r = context.cast(builder, args[1], signature.args[1], _types.intp)
+        ptr = _cgutils.get_item_pointer(context, builder, aryty, ary, [r, context.get_constant(_types.intp, 0)])
+        i8p = _ir.IntType(8).as_pointer()
+        base = builder.bitcast(ptr, i8p)
+        i32 = _ir.IntType(32)
+        fn = _cgutils.get_or_insert_function(builder.module, _ir.FunctionType(_ir.VoidType(), [i8p, i32, i32, i32]),
+                                             "llvm.prefetch.p0i8")
+        for line in range(3):
+            q = builder.gep(base, [_ir.Constant(_ir.IntType(64), 64 * line)])
+            builder.call(fn, [q, _ir.Constant(i32, 0), _ir.Constant(i32, 3), _ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen

@@ -26,7 +26,8 @@ from numba import njit
 
 from .box import wrap_lateral
 from .cells import (make_geometry, cells_for, cell_of_point, cell_insert, cell_remove, find_pairs,
-                    unit_sphere_overlaps, build_neighbour_rows, neighbour_rows_fit, rereference, ROW_HEAD)
+                    unit_sphere_overlaps, build_neighbour_rows, neighbour_rows_fit, rereference, prefetch_row,
+                    ROW_HEAD)
 from .rng import is_pcg64, pcg64_load, pcg64_store, pcg64_jumps, pcg64_advance, pcg64_uniform
 from .packings import random_placement, fcc_crystal
 from .observables import ObservationParams, free_surface_height, slab_solid_volume, SPHERE_VOLUME, MIN_REGION
@@ -35,6 +36,8 @@ CHUNK = 16384          # trial moves per call of the kernel
 CELL_CAPACITY = 16     # hard unit spheres: at most 8 centres fit a cell of side < 2/sqrt(3)
 ROW_DELTA_MAX = 0.1    # neighbour rows once delta <= this (every tap settle from delta0 = 0.1)
 ROW_MARGIN = 0.2       # skin of the rows = ROW_MARGIN + 2 sqrt(3) delta at their build
+PREFETCH_AHEAD = 8     # trials: the row of trial t + PREFETCH_AHEAD is fetched during trial t
+ROW_PREFETCH = True
 
 
 def row_skin(delta):
@@ -162,7 +165,7 @@ def _image_shift(d, length):
 @njit(cache=True)
 def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of, state, jumps,
                  ncol, steps, delta, beta, window, adapt_interval, adapt_factor, adapt_acceptance, delta_min,
-                 lx, lz, skin):
+                 lx, lz, skin, prefetch):
     """Up to `steps` trial moves on the neighbour rows.  Returns (done, delta, accepted,
     rereferenced): done < steps when trial `done` found no room to re-reference its sphere
     (that trial is not consumed; the rows must be built afresh first)."""
@@ -174,7 +177,11 @@ def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
     s_lo = state[1]
     accepted = 0
     done = 0
+    ahead = ncol * PREFETCH_AHEAD + 1
     while done < steps:
+        if prefetch:
+            f_hi, f_lo = pcg64_advance(s_hi, s_lo, jumps, ahead)
+            prefetch_row(img, start[int(pcg64_uniform(f_hi, f_lo) * n)])
         a_hi, a_lo = pcg64_advance(s_hi, s_lo, jumps, 1)
         i = int(pcg64_uniform(a_hi, a_lo) * n)
         c_hi, c_lo = pcg64_advance(s_hi, s_lo, jumps, 3)
@@ -282,7 +289,8 @@ def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
 
 @njit(cache=True)
 def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
-                  adapt_interval, adapt_factor, adapt_acceptance, delta_min, lx, lz, skin, margin):
+                  adapt_interval, adapt_factor, adapt_acceptance, delta_min, lx, lz, skin, margin,
+                  prefetch=True):
     """`steps` trial moves with the rule, decisions and random numbers of `mc_steps`,
     the uniforms drawn from the PCG64 state `state` (advanced in place, `ncol` per trial),
     overlaps tested against the neighbour rows `rows` (from build_neighbour_rows, with
@@ -295,6 +303,7 @@ def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
     builds = 0
     rereferenced = 0
     left = steps
+    prefetch = prefetch and jumps.shape[0] > ncol * PREFETCH_AHEAD + 1
     if margin + 2.0 * math.sqrt(3.0) * delta < 0.75 * skin:
         skin = margin + 2.0 * math.sqrt(3.0) * delta
         rows = build_neighbour_rows(pos, lx, lz, skin)
@@ -304,7 +313,7 @@ def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
         done, delta, acc, rr = _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
                                             slot, cell_of, state, jumps, ncol, left, delta, beta, window,
                                             adapt_interval, adapt_factor, adapt_acceptance, delta_min,
-                                            lx, lz, skin)
+                                            lx, lz, skin, prefetch)
         accepted += acc
         rereferenced += rr
         left -= done
@@ -357,10 +366,11 @@ def settle(pos, params: SettleParams, obs: ObservationParams, rng: np.random.Gen
                     skin = row_skin(delta)
                     rows = build_neighbour_rows(pos, lx, lz, skin)
                     words = pcg64_load(rng)
-                    jumps = pcg64_jumps(words, ncol)
+                    jumps = pcg64_jumps(words, ncol * (PREFETCH_AHEAD + 1))
                 delta, acc, nbuild, nref, skin, rows = mc_steps_rows(
                     pos, rows, words, jumps, ncol, todo, delta, params.beta, window, params.adapt_interval,
-                    params.adapt_factor, params.adapt_acceptance, params.delta_min, lx, lz, skin, ROW_MARGIN)
+                    params.adapt_factor, params.adapt_acceptance, params.delta_min, lx, lz, skin, ROW_MARGIN,
+                    ROW_PREFETCH)
                 pcg64_store(rng, words)
                 res.rebuilds += nbuild
                 res.rereferenced += nref

@@ -109,7 +109,7 @@ def test_rows_keep_their_invariant_while_spheres_are_re_referenced(bed):
     rows = build_neighbour_rows(pos, 6.0, 6.0, skin)
     rng = stage_rng(12, 1)
     words = pcg64_load(rng)
-    jumps = pcg64_jumps(words, 4)
+    jumps = pcg64_jumps(words, 4 * (mc.PREFETCH_AHEAD + 1))
     window = np.zeros(2, dtype=np.int64)
     rereferenced = 0
     for _ in range(5):
@@ -141,7 +141,7 @@ def test_every_row_decision_is_the_brute_force_overlap_decision(bed, delta):
     rng = stage_rng(11, 1)
     rereferenced = 0
     words = pcg64_load(rng)
-    jumps = pcg64_jumps(words, 4)
+    jumps = pcg64_jumps(words, 4 * (mc.PREFETCH_AHEAD + 1))
     window = np.zeros(2, dtype=np.int64)
     accepted = rejected_overlap = rebuilds = crossings = 0
     for _ in range(15000):
