@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 
 from .box import wrap_lateral
-from .cells import (make_geometry, cells_for, cell_order, cell_of_point, cell_insert, cell_remove, find_pairs,
+from .cells import (make_geometry, cells_for, cell_of_point, cell_insert, cell_remove, find_pairs,
                     unit_sphere_overlaps, build_neighbour_rows, neighbour_rows_fit, rereference, prefetch_row,
                     ROW_HEAD)
 from .rng import is_pcg64, pcg64_load, pcg64_store, pcg64_jumps, pcg64_advance, pcg64_uniform
@@ -163,7 +163,7 @@ def _image_shift(d, length):
 
 
 @njit(cache=True)
-def _rows_kernel(pos, slot_of, start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of, state, jumps,
+def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of, state, jumps,
                  ncol, steps, delta, beta, window, adapt_interval, adapt_factor, adapt_acceptance, delta_min,
                  lx, lz, skin, prefetch):
     """Up to `steps` trial moves on the neighbour rows.  Returns (done, delta, accepted,
@@ -181,9 +181,9 @@ def _rows_kernel(pos, slot_of, start, deg, img, nbr, rev, shx, shz, grid, count,
     while done < steps:
         if prefetch:
             f_hi, f_lo = pcg64_advance(s_hi, s_lo, jumps, ahead)
-            prefetch_row(img, start[slot_of[int(pcg64_uniform(f_hi, f_lo) * n)]])
+            prefetch_row(img, start[int(pcg64_uniform(f_hi, f_lo) * n)])
         a_hi, a_lo = pcg64_advance(s_hi, s_lo, jumps, 1)
-        i = slot_of[int(pcg64_uniform(a_hi, a_lo) * n)]     # sphere label -> memory slot
+        i = int(pcg64_uniform(a_hi, a_lo) * n)
         c_hi, c_lo = pcg64_advance(s_hi, s_lo, jumps, 3)
         dy = delta * (1.0 - 2.0 * pcg64_uniform(c_hi, c_lo))
         b = start[i]
@@ -288,17 +288,15 @@ def _rows_kernel(pos, slot_of, start, deg, img, nbr, rev, shx, shz, grid, count,
 
 
 @njit(cache=True)
-def mc_steps_rows(pos, slot_of, rows, state, jumps, ncol, steps, delta, beta, window,
+def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
                   adapt_interval, adapt_factor, adapt_acceptance, delta_min, lx, lz, skin, margin,
                   prefetch=True):
     """`steps` trial moves with the rule, decisions and random numbers of `mc_steps`,
     the uniforms drawn from the PCG64 state `state` (advanced in place, `ncol` per trial),
     overlaps tested against the neighbour rows `rows` (from build_neighbour_rows, with
-    list radius 1 + skin).  `pos` and the rows are in memory order: the sphere with
-    label l (the one the uniform picks) is in slot slot_of[l].  Needs
-    2 sqrt(3) delta <= skin - margin.  The rows are built afresh if a row runs out of
-    room, or, at the start, if delta has shrunk so far that the skin
-    `margin + 2 sqrt(3) delta` would be under 3/4 of the present one.
+    list radius 1 + skin).  Needs 2 sqrt(3) delta <= skin - margin.  The rows are built
+    afresh if a row runs out of room, or, at the start, if delta has shrunk so far
+    that the skin `margin + 2 sqrt(3) delta` would be under 3/4 of the present one.
 
     Returns (delta, accepted, builds, rereferenced, skin, rows)."""
     accepted = 0
@@ -312,7 +310,7 @@ def mc_steps_rows(pos, slot_of, rows, state, jumps, ncol, steps, delta, beta, wi
         builds += 1
     while True:
         start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of = rows
-        done, delta, acc, rr = _rows_kernel(pos, slot_of, start, deg, img, nbr, rev, shx, shz, grid, count, members,
+        done, delta, acc, rr = _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
                                             slot, cell_of, state, jumps, ncol, left, delta, beta, window,
                                             adapt_interval, adapt_factor, adapt_acceptance, delta_min,
                                             lx, lz, skin, prefetch)
@@ -365,22 +363,15 @@ def settle(pos, params: SettleParams, obs: ObservationParams, rng: np.random.Gen
         while todo > 0:
             if rows_ok and delta <= ROW_DELTA_MAX:
                 if rows is None:
-                    # spheres numbered cell by cell in memory, so that the rows a move
-                    # rewrites (its neighbours') lie close together; labels are kept
-                    order = cell_order(pos, lx, lz)
-                    slot_of = np.empty(n, dtype=np.int32)
-                    slot_of[order] = np.arange(n, dtype=np.int32)
-                    pos_mem = np.ascontiguousarray(pos[order])
                     skin = row_skin(delta)
-                    rows = build_neighbour_rows(pos_mem, lx, lz, skin)
+                    rows = build_neighbour_rows(pos, lx, lz, skin)
                     words = pcg64_load(rng)
                     jumps = pcg64_jumps(words, ncol * (PREFETCH_AHEAD + 1))
                 delta, acc, nbuild, nref, skin, rows = mc_steps_rows(
-                    pos_mem, slot_of, rows, words, jumps, ncol, todo, delta, params.beta, window, params.adapt_interval,
+                    pos, rows, words, jumps, ncol, todo, delta, params.beta, window, params.adapt_interval,
                     params.adapt_factor, params.adapt_acceptance, params.delta_min, lx, lz, skin, ROW_MARGIN,
                     ROW_PREFETCH)
                 pcg64_store(rng, words)
-                pos[order] = pos_mem
                 res.rebuilds += nbuild
                 res.rereferenced += nref
                 m = todo

@@ -113,7 +113,7 @@ def test_rows_keep_their_invariant_while_spheres_are_re_referenced(bed):
     window = np.zeros(2, dtype=np.int64)
     rereferenced = 0
     for _ in range(5):
-        delta, acc, builds, nref, skin, rows = mc_steps_rows(pos, np.arange(len(pos), dtype=np.int32), rows, words, jumps, 4, 200_000, delta, math.inf,
+        delta, acc, builds, nref, skin, rows = mc_steps_rows(pos, rows, words, jumps, 4, 200_000, delta, math.inf,
                                                              window, 10**9, 1.0, 0.5, 1e-3, 6.0, 6.0, skin,
                                                              mc.ROW_MARGIN)
         rereferenced += nref
@@ -152,7 +152,7 @@ def test_every_row_decision_is_the_brute_force_overlap_decision(bed, delta):
         y = pos[i, 1] + delta * (1 - 2 * u[2])
         z = (pos[i, 2] + delta * (1 - 2 * u[3])) % 6.0
         before = pos[i].copy()
-        _, _, builds, nref, skin, rows = mc_steps_rows(pos, np.arange(len(pos), dtype=np.int32), rows, words, jumps, 4, 1, delta, math.inf, window,
+        _, _, builds, nref, skin, rows = mc_steps_rows(pos, rows, words, jumps, 4, 1, delta, math.inf, window,
                                                        10**9, 1.0, 0.5, 1e-3, 6.0, 6.0, skin, mc.ROW_MARGIN)
         rebuilds += builds
         rereferenced += nref
@@ -180,8 +180,6 @@ def _settle_both_ways(pos, params, seed, monkeypatch):
 
 @pytest.mark.parametrize("beta, tap", [(math.inf, "lift"), (math.inf, "dilation"), (4.0, "lift")])
 def test_a_settle_on_the_rows_is_bit_for_bit_the_cell_search(bed, monkeypatch, beta, tap):
-    """The rows path also renumbers the spheres in memory cell by cell (labels kept):
-    that changes no move either."""
     pos = bed.copy()
     tap_lift(pos, 0.4) if tap == "lift" else tap_dilation(pos, 1.04)
     params = SettleParams(beta=beta, check_interval=83_333, max_steps=2_000_000)
