@@ -14,9 +14,13 @@ each settle.  A settle ends when the monitored solids fraction changed by less
 than `tolerance` on `consecutive` successive checks, `check_interval` steps
 apart, or when `max_steps` is reached (flagged).
 
-Random numbers come from numpy's Generator in chunks (4 uniforms per trial at
-beta = inf, 5 at finite beta), so the stream a settle draws does not depend on
-how it is chunked.
+Random numbers: 4 uniforms per trial at beta = inf, 5 at finite beta, in the
+order of numpy's `Generator.random` on the settle's PCG64 stream.  While delta
+> ROW_DELTA_MAX (the start of a pour) they are drawn by numpy in chunks and the
+overlap test searches the 27 cells around the trial position (`mc_steps`);
+after that (every tap settle) the kernel draws the same numbers itself and tests
+against neighbour rows (`mc_steps_rows`, see simcore/cells.py).  Both make the
+same decisions, so a settle's result does not depend on which ran when.
 """
 import math
 from dataclasses import dataclass, field
