@@ -8,7 +8,7 @@ and, for each numeric field given with --field, median and range per tree.
 
     python benchmarks/ab.py --a OLD_TREE --b NEW_TREE --rounds 4 \
         --field seconds_per_tap.median --field trial_moves_per_second.median \
-        -- benchmarks/mc_throughput.py --runs 1 --bed /tmp/poured.npy
+        -- benchmarks/mc_throughput.py --runs 1 --bed poured.npy
 """
 import argparse
 import json
