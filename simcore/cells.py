@@ -14,7 +14,10 @@ overflows is reported, never silently truncated.
 `geom` is a float64 array [nx, ny, nz, hx, hy, hz, y0, lx, lz].
 """
 import numpy as np
-from numba import njit
+from llvmlite import ir as _ir
+from numba import njit, types as _types
+from numba.core import cgutils as _cgutils
+from numba.extending import intrinsic as _intrinsic
 
 
 def make_geometry(lx, lz, y_lo, y_hi, min_cell):
@@ -230,3 +233,365 @@ def find_pairs(pos, lx, lz, rc, capacity=32):
     out_j = np.empty(npair, dtype=np.int32)
     _count_or_fill_pairs(pos, geom, count, members, cell_of, rc, out_i, out_j, True)
     return out_i, out_j
+
+
+# ---------------------------------------------------------------------------
+# Neighbour rows: a Verlet list for moves of one sphere at a time (MC).
+#
+# Row i is a run of 3-vectors in `img` from start[i]: first the sphere's own
+# position, then its reference position (where it was when its row was last
+# made), then the periodic images of its `deg[i]` listed neighbours in the frame
+# of sphere i (image = position + (shx, 0, shz), shifts 0 or +-L), up to a
+# capacity start[i+1] - start[i].  A trial move of i reads its row and nothing
+# else.  The rows hold copies: when a sphere moves, the entries for it in its
+# neighbours' rows are rewritten through `rev` (the entry of the same pair seen
+# from the other end).  `nbr` names the sphere of each entry.
+#
+# Exactness.  Invariant: a pair that is not listed has references more than
+# 1 + skin apart, and every sphere and every trial position stays within skin/2
+# of its own reference.  Then an unlisted pair is more than 1 apart.  A trial
+# that would leave its sphere's skin ball first re-references that one sphere
+# (`rereference`): its pairs leave their partners' rows, its reference becomes
+# its position, and every sphere whose reference lies within 1 + skin of it (a
+# cell grid of the references finds them) is listed at both ends.  So the rows
+# follow the bed sphere by sphere, at the cost of one local search per sphere
+# that has drifted skin/2, never a rebuild of the whole list; a full build
+# happens only when a row runs out of room or the caller wants a smaller skin.
+# The rows need the box to be at least 3 (1 + skin) wide, so that a sphere sees
+# at most one image of any other within reach (`neighbour_rows_fit`).
+#
+# Rows are nearest first when built (a trial move that overlaps usually
+# overlaps a touching neighbour); pairs added later go to the end.
+
+ROW_HEAD = 2      # entries before the neighbours: current position, reference position
+ROW_SLACK = 6     # free entries per row for pairs made by re-referencing
+REF_CELL_CAPACITY = 64
+
+
+def neighbour_rows_fit(lx, lz, skin):
+    return lx >= 3.0 * (1.0 + skin) and lz >= 3.0 * (1.0 + skin)
+
+
+@njit(cache=True)
+def _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, out_j, out_sx, out_sz, out_d2,
+                          offsets, fill):
+    """Count (fill = False) or list (fill = True, at `offsets`) every periodic neighbour
+    within rc of each sphere, both ways round."""
+    nx = int(geom[0])
+    ny = int(geom[1])
+    nz = int(geom[2])
+    lx = geom[7]
+    lz = geom[8]
+    rc2 = rc * rc
+    for i in range(pos.shape[0]):
+        xi = pos[i, 0]
+        yi = pos[i, 1]
+        zi = pos[i, 2]
+        c = cell_of[i]
+        ix = c % nx
+        iz = (c // nx) % nz
+        iy = c // (nx * nz)
+        k = 0
+        for oy in range(-1, 2):
+            jy = iy + oy
+            if jy < 0 or jy >= ny:
+                continue
+            for oz in range(-1, 2):
+                jz, sz = wrap_cell(iz + oz, nz, lz)
+                for ox in range(-1, 2):
+                    jx, sx = wrap_cell(ix + ox, nx, lx)
+                    cc = (jy * nz + jz) * nx + jx
+                    for m in range(count[cc]):
+                        j = members[cc, m]
+                        if j == i:
+                            continue
+                        dx = pos[j, 0] + sx - xi
+                        dy = pos[j, 1] - yi
+                        dz = pos[j, 2] + sz - zi
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 <= rc2:
+                            if fill:
+                                e = offsets[i] + k
+                                out_j[e] = j
+                                out_sx[e] = sx
+                                out_sz[e] = sz
+                                out_d2[e] = d2
+                            k += 1
+        nb_count[i] = k
+
+
+@njit(cache=True)
+def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, slack):
+    n = pos.shape[0]
+    start = np.empty(n + 1, dtype=np.int32)
+    deg = np.empty(n, dtype=np.int32)
+    start[0] = 0
+    for i in range(n):
+        start[i + 1] = start[i] + ROW_HEAD + nb_count[i] + slack
+    e_total = start[n]
+    img = np.zeros((e_total, 3))
+    nbr = np.full(e_total, -1, dtype=np.int32)
+    rev = np.full(e_total, -1, dtype=np.int32)
+    shx = np.zeros(e_total)
+    shz = np.zeros(e_total)
+    for i in range(n):
+        b = start[i]
+        for h in range(ROW_HEAD):
+            img[b + h, 0] = pos[i, 0]
+            img[b + h, 1] = pos[i, 1]
+            img[b + h, 2] = pos[i, 2]
+            nbr[b + h] = i
+        o = offsets[i]
+        m = nb_count[i]
+        deg[i] = m
+        for q in range(1, m):          # insertion sort of the short candidate run by distance
+            d2 = cand_d2[o + q]
+            j = cand_j[o + q]
+            sx = cand_sx[o + q]
+            sz = cand_sz[o + q]
+            p = q - 1
+            while p >= 0 and cand_d2[o + p] > d2:
+                cand_d2[o + p + 1] = cand_d2[o + p]
+                cand_j[o + p + 1] = cand_j[o + p]
+                cand_sx[o + p + 1] = cand_sx[o + p]
+                cand_sz[o + p + 1] = cand_sz[o + p]
+                p -= 1
+            cand_d2[o + p + 1] = d2
+            cand_j[o + p + 1] = j
+            cand_sx[o + p + 1] = sx
+            cand_sz[o + p + 1] = sz
+        for q in range(m):
+            src = o + q
+            e = b + ROW_HEAD + q
+            j = cand_j[src]
+            nbr[e] = j
+            shx[e] = cand_sx[src]
+            shz[e] = cand_sz[src]
+            img[e, 0] = pos[j, 0] + cand_sx[src]
+            img[e, 1] = pos[j, 1]
+            img[e, 2] = pos[j, 2] + cand_sz[src]
+    for i in range(n):
+        for e in range(start[i] + ROW_HEAD, start[i] + ROW_HEAD + deg[i]):
+            j = nbr[e]
+            for f in range(start[j] + ROW_HEAD, start[j] + ROW_HEAD + deg[j]):
+                if nbr[f] == i:
+                    rev[e] = f
+                    break
+    return start, deg, img, nbr, rev, shx, shz
+
+
+@njit(cache=True)
+def build_neighbour_rows(pos, lx, lz, skin):
+    """Neighbour rows of the laterally wrapped unit spheres `pos`, list radius 1 + skin:
+    (start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of), the last
+    five the cell grid of the references (`grid` its geometry).  The box must satisfy
+    neighbour_rows_fit."""
+    n = pos.shape[0]
+    rc = 1.0 + skin
+    y_lo = pos[0, 1]
+    y_hi = pos[0, 1]
+    for i in range(n):
+        y_lo = min(y_lo, pos[i, 1])
+        y_hi = max(y_hi, pos[i, 1])
+    nx = max(1, int(lx // rc))
+    nz = max(1, int(lz // rc))
+    span = max(y_hi + rc - y_lo, rc)
+    ny = max(1, int(span // rc))
+    geom = np.array([nx, ny, nz, lx / nx, span / ny, lz / nz, y_lo, lx, lz], dtype=np.float64)
+    count, members, slot, cell_of, bad = build_cells(pos, geom, REF_CELL_CAPACITY)
+    if bad >= 0:
+        raise RuntimeError("neighbour rows: a cell holds more than 64 centres (overlapping spheres?)")
+    nb_count = np.zeros(n, dtype=np.int64)
+    dummy_i = np.empty(0, dtype=np.int32)
+    dummy_f = np.empty(0)
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, dummy_i, dummy_f, dummy_f,
+                          dummy_f, offsets, False)
+    for i in range(n):
+        offsets[i + 1] = offsets[i] + nb_count[i]
+    total = offsets[n]
+    cand_j = np.empty(total, dtype=np.int32)
+    cand_sx = np.empty(total)
+    cand_sz = np.empty(total)
+    cand_d2 = np.empty(total)
+    _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, cand_j, cand_sx, cand_sz,
+                          cand_d2, offsets, True)
+    start, deg, img, nbr, rev, shx, shz = _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2,
+                                                         offsets, ROW_SLACK)
+    return start, deg, img, nbr, rev, shx, shz, geom, count, members, slot, cell_of
+
+
+@njit(cache=True, inline="always")
+def _nearest_shift(d, length):
+    if d > 0.5 * length:
+        return -length
+    if d < -0.5 * length:
+        return length
+    return 0.0
+
+
+@njit(cache=True)
+def _ref_cell(i, img, start, geom):
+    """Grid cell of sphere i's reference (kept in i's frame, so wrapped here)."""
+    r = start[i] + 1
+    lx = geom[7]
+    lz = geom[8]
+    x = img[r, 0] % lx
+    z = img[r, 2] % lz
+    if x >= lx:
+        x = 0.0
+    if z >= lz:
+        z = 0.0
+    return cell_of_point(x, img[r, 1], z, geom)
+
+
+@njit(cache=True)
+def rereference(i, pos, start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of, skin):
+    """Make sphere i's current position its reference and list again every sphere whose
+    reference lies within 1 + skin of it (see the invariant above).  Returns False if a
+    row or a grid cell ran out of room (then the rows must be built afresh)."""
+    b = start[i]
+    # its pairs leave the partners' rows (the partner's last entry fills the hole)
+    for k in range(b + ROW_HEAD, b + ROW_HEAD + deg[i]):
+        j = nbr[k]
+        r = rev[k]
+        last = start[j] + ROW_HEAD + deg[j] - 1
+        if r != last:
+            img[r, 0] = img[last, 0]
+            img[r, 1] = img[last, 1]
+            img[r, 2] = img[last, 2]
+            nbr[r] = nbr[last]
+            rev[r] = rev[last]
+            shx[r] = shx[last]
+            shz[r] = shz[last]
+            rev[rev[r]] = r
+        deg[j] -= 1
+    deg[i] = 0
+    img[b + 1, 0] = img[b, 0]
+    img[b + 1, 1] = img[b, 1]
+    img[b + 1, 2] = img[b, 2]
+    c = _ref_cell(i, img, start, grid)
+    if c != cell_of[i]:
+        cell_remove(i, count, members, slot, cell_of)
+        if not cell_insert(i, c, count, members, slot, cell_of):
+            return False
+    nx = int(grid[0])
+    ny = int(grid[1])
+    nz = int(grid[2])
+    lx = grid[7]
+    lz = grid[8]
+    rc2 = (1.0 + skin) * (1.0 + skin)
+    ix = c % nx
+    iz = (c // nx) % nz
+    iy = c // (nx * nz)
+    xi = img[b + 1, 0]
+    yi = img[b + 1, 1]
+    zi = img[b + 1, 2]
+    for oy in range(-1, 2):
+        jy = iy + oy
+        if jy < 0 or jy >= ny:
+            continue
+        for oz in range(-1, 2):
+            jz, _ = wrap_cell(iz + oz, nz, lz)
+            for ox in range(-1, 2):
+                jx, _ = wrap_cell(ix + ox, nx, lx)
+                cc = (jy * nz + jz) * nx + jx
+                for m in range(count[cc]):
+                    j = members[cc, m]
+                    if j == i:
+                        continue
+                    rj = start[j] + 1
+                    dx = img[rj, 0] - xi
+                    dx += _nearest_shift(dx, lx)
+                    dy = img[rj, 1] - yi
+                    dz = img[rj, 2] - zi
+                    dz += _nearest_shift(dz, lz)
+                    if dx * dx + dy * dy + dz * dz > rc2:
+                        continue
+                    p = b + ROW_HEAD + deg[i]
+                    q = start[j] + ROW_HEAD + deg[j]
+                    if p >= start[i + 1] or q >= start[j + 1]:
+                        return False
+                    # the image of j nearest to i, from the current (wrapped) positions
+                    sx = _nearest_shift(pos[j, 0] - pos[i, 0], lx)
+                    sz = _nearest_shift(pos[j, 2] - pos[i, 2], lz)
+                    img[p, 0] = pos[j, 0] + sx
+                    img[p, 1] = pos[j, 1]
+                    img[p, 2] = pos[j, 2] + sz
+                    nbr[p] = j
+                    shx[p] = sx
+                    shz[p] = sz
+                    img[q, 0] = pos[i, 0] - sx
+                    img[q, 1] = pos[i, 1]
+                    img[q, 2] = pos[i, 2] - sz
+                    nbr[q] = i
+                    shx[q] = -sx
+                    shz[q] = -sz
+                    rev[p] = q
+                    rev[q] = p
+                    deg[i] += 1
+                    deg[j] += 1
+    # nearest first in its own row
+    e0 = b + ROW_HEAD
+    for q in range(e0 + 1, e0 + deg[i]):
+        p = q
+        while p > e0 and _d2(img, b, p - 1) > _d2(img, b, p):
+            _swap_entries(p - 1, p, img, nbr, rev, shx, shz)
+            p -= 1
+    return True
+
+
+@njit(cache=True, inline="always")
+def _d2(img, b, e):
+    dx = img[e, 0] - img[b, 0]
+    dy = img[e, 1] - img[b, 1]
+    dz = img[e, 2] - img[b, 2]
+    return dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True)
+def _swap_entries(e, f, img, nbr, rev, shx, shz):
+    """Swap two entries of one row, keeping the partners' back references."""
+    for a in range(3):
+        t = img[e, a]
+        img[e, a] = img[f, a]
+        img[f, a] = t
+    t_n = nbr[e]
+    nbr[e] = nbr[f]
+    nbr[f] = t_n
+    t_r = rev[e]
+    rev[e] = rev[f]
+    rev[f] = t_r
+    t_x = shx[e]
+    shx[e] = shx[f]
+    shx[f] = t_x
+    t_z = shz[e]
+    shz[e] = shz[f]
+    shz[f] = t_z
+    rev[rev[e]] = e
+    rev[rev[f]] = f
+
+
+@_intrinsic
+def prefetch_row(typingctx, arr, row):
+    """Ask the CPU to start loading the three cache lines from arr[row, 0] (a 2-D
+    C-contiguous array); no effect on results.  Used to fetch the neighbour row of a
+    trial a few trials ahead, while the present one is decided."""
+    sig = _types.void(arr, row)
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        r = context.cast(builder, args[1], signature.args[1], _types.intp)
+        ptr = _cgutils.get_item_pointer(context, builder, aryty, ary, [r, context.get_constant(_types.intp, 0)])
+        i8p = _ir.IntType(8).as_pointer()
+        base = builder.bitcast(ptr, i8p)
+        i32 = _ir.IntType(32)
+        fn = _cgutils.get_or_insert_function(builder.module, _ir.FunctionType(_ir.VoidType(), [i8p, i32, i32, i32]),
+                                             "llvm.prefetch.p0i8")
+        for line in range(3):
+            q = builder.gep(base, [_ir.Constant(_ir.IntType(64), 64 * line)])
+            builder.call(fn, [q, _ir.Constant(i32, 0), _ir.Constant(i32, 3), _ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
