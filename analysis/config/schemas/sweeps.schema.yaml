@@ -41,7 +41,7 @@ properties:
                   start: {type: number}
                   stop: {type: number}
                   num: {type: integer, minimum: 1}
-                  log: {type: boolean, default: false}
+                  log: {type: boolean, description: "geometric spacing (default false); no default here: Snakemake's validate would fill it into the {start, stop, step} branch too"}
               - type: object
                 additionalProperties: false
                 required: [start, stop, step]

@@ -1,0 +1,46 @@
+"""Every shipped configuration is a working front door: Snakemake builds its job graph
+(`snakemake -n`) and schedules as many realizations as `taprelax plan` counts."""
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from analysis.cost import plan
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = sorted(p.name for p in (ROOT / "config").glob("*.yaml"))
+
+
+def job_stats(output):
+    """{rule: jobs} from the 'Job stats' table of a dry run."""
+    if "Nothing to be done" in output:
+        return {}
+    block = output.split("Job stats:")[1].split("\n\n")[0]
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r"^(\w+)\s+(\d+)$", block, re.M)
+            if m.group(1) not in ("total", "job")}
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_shipped_config_builds_its_job_graph(name, tmp_path):
+    shutil.copytree(ROOT / "config", tmp_path / "config")
+    proc = subprocess.run([sys.executable, "-m", "snakemake", "-n", "-s", str(ROOT / "Snakefile"),
+                           "-d", str(tmp_path), "--configfile", str(tmp_path / "config" / name)],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, f"snakemake -n refused config/{name}:\n{proc.stdout[-2000:]}{proc.stderr[-2000:]}"
+    stats = job_stats(proc.stdout + proc.stderr)
+    assert stats, f"config/{name} schedules no job"
+    if name == "workprecision.yaml":
+        assert stats.get("workprecision") == 1
+        return
+    import os
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        table = plan(f"config/{name}", db=None)
+    finally:
+        os.chdir(cwd)
+    simulated = stats.get("simulate_mc", 0) + stats.get("simulate_dem", 0)
+    assert simulated == int(table["jobs"].sum()), (stats, table)
