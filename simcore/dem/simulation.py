@@ -126,9 +126,13 @@ class DEMSimulation:
     def mass(self):
         return self.material.mass
 
+    def translational_kinetic_energy(self):
+        """Kinetic energy of the centres' motion (J): what the rest tests of the stages use."""
+        return 0.5 * self.mass * float(np.einsum("ij,ij->", self.vel, self.vel))
+
     def kinetic_energy(self):
         """Total kinetic energy (J), translation and rotation."""
-        ke = 0.5 * self.mass * float(np.einsum("ij,ij->", self.vel, self.vel))
+        ke = self.translational_kinetic_energy()
         if self.frictional:
             ke += 0.5 * self.material.inertia * float(np.einsum("ij,ij->", self.omg, self.omg))
         return ke
@@ -226,9 +230,15 @@ class DEMSimulation:
     def _stage(self, where, motion_time, quiet_from, stop_at, ke_threshold, required, series_interval=None):
         """Run one stage: floor motion until motion_time, then the floor rests.
         The stage ends at the first check at or after `quiet_from` steps where the
-        kinetic energy per particle has been below ke_threshold on
+        translational kinetic energy per particle has been below ke_threshold on
         CONSECUTIVE_QUIET_CHECKS successive checks, or at `stop_at` steps.  If
-        `required` and the threshold was never met, DEMNotSettled is raised."""
+        `required` and the threshold was never met, DEMNotSettled is raised.
+
+        Rest is judged by translation alone: the laws have no torsional (or
+        rolling) resistance, so a sphere resting on one contact can spin about
+        the contact normal for ever without moving anything (seen in a pour:
+        one sphere on the floor spinning at 14 rad/s held all the residual
+        kinetic energy, 1.35e-7 J per particle, and the pour never ended)."""
         ig = self.params.integrator
         n = self.n
         dt = self.dt
@@ -280,14 +290,14 @@ class DEMSimulation:
                         f"(limit {e_tol / weight_scale:.3g}); dt = {dt:.4g} s may be too large")
                 e_min = min(e_min, e)
             if ke_threshold is not None and step >= motion_steps:
-                quiet = quiet + 1 if ke / n < ke_threshold else 0
+                quiet = quiet + 1 if self.translational_kinetic_energy() / n < ke_threshold else 0
                 if quiet >= CONSECUTIVE_QUIET_CHECKS and step >= quiet_from:
                     settled = True
                     break
         if required and not settled:
             raise DEMNotSettled(
-                f"{where} did not come to rest within {stop_at * dt:.4g} s: kinetic energy per particle "
-                f"{self.kinetic_energy() / n:.3g} J, threshold {ke_threshold:.3g} J "
+                f"{where} did not come to rest within {stop_at * dt:.4g} s: translational kinetic energy per "
+                f"particle {self.translational_kinetic_energy() / n:.3g} J, threshold {ke_threshold:.3g} J "
                 "(raise pour.max_time, or the threshold)")
         self.sim_time += step * dt
         ke = self.kinetic_energy()
