@@ -14,25 +14,56 @@ def _simulate(args):
         raise scenes.SceneError(f"--taps must be >= 0, got {taps}")
     if seed < 0:
         raise scenes.SceneError(f"--seed must be >= 0, got {seed}")
+    if not 0 <= args.first_tap <= taps:
+        raise scenes.SceneError(f"--first-tap must be between 0 and --taps ({taps}), got {args.first_tap}")
+    if (args.first_tap > 0) != (args.start_from is not None):
+        raise scenes.SceneError("--start-from (the part before) goes with --first-tap > 0, and only with it")
     sc["seed"], sc["taps"] = seed, taps
+    realization_path = args.realization or args.out
+    total = args.realization_taps if args.realization_taps is not None else taps
     cat = None
     if args.catalog:
         from analysis.store.catalog import Catalog
         cat = Catalog(args.catalog)
-        cat.start(args.out, sc, seed, taps, sweep=args.sweep, swept=[k for k in args.swept.split(",") if k])
+        cat.start(realization_path, sc, seed, total, sweep=args.sweep,
+                  swept=[k for k in args.swept.split(",") if k], taps_done=args.first_tap - 1)
     try:
-        records = simulate(sc, seed, taps, args.out, resume=args.resume, progress=progress_bar(),
-                           checkpoint_seconds=args.checkpoint_seconds, checkpoint=args.checkpoint)
+        ds = simulate(sc, seed, taps, args.out, resume=args.resume, progress=progress_bar(),
+                      checkpoint_seconds=args.checkpoint_seconds, first_tap=args.first_tap,
+                      start_from=args.start_from, supersede=args.supersede, record_failure=args.record_failure)
     except BaseException as exc:
         if cat:
-            cat.failed(args.out, f"{type(exc).__name__}: {exc}")
+            cat.failed(realization_path, f"{type(exc).__name__}: {exc}", segment=args.out)
         raise
+    failed = ds.attrs["status"] == "failed"
     if cat:
-        cat.complete(args.out)
-    first, last = records[0], records[-1]
-    wall = sum(r["wall_time"] for r in records)
-    print(f"{args.out}: {sc['model']} N={sc['n_particles']} seed={seed} taps={len(records) - 1} "
-          f"nu(0)={first['nu']:.4f} nu({len(records) - 1})={last['nu']:.4f} wall={wall:.1f}s")
+        if failed:
+            own = not str(ds.attrs.get("reason", "")).startswith("the segment before failed")
+            cat.failed(realization_path, ds.attrs["reason"], segment=args.out if own else None)
+        elif args.realization:
+            cat.progress(realization_path, int(ds.attrs["taps_done"]))
+        else:
+            cat.complete(args.out)
+    nu = ds["nu"].values
+    wall = float(ds["wall_time"].values.sum())
+    span = f"taps={ds.attrs['first_tap']}..{ds.attrs['taps_done']}"
+    state = f" FAILED: {ds.attrs['reason']}" if failed else ""
+    print(f"{args.out}: {sc['model']} N={sc['n_particles']} seed={seed} {span} "
+          + (f"nu({ds.attrs['first_tap']})={nu[0]:.4f} nu({ds.attrs['taps_done']})={nu[-1]:.4f} " if len(nu) else "")
+          + f"wall={wall:.1f}s{state}")
+
+
+def _combine(args):
+    from analysis.run.runner import combine_files
+    ds = combine_files(args.parts, args.out)
+    if args.catalog:
+        from analysis.store.catalog import Catalog
+        cat = Catalog(args.catalog)
+        if ds.attrs["status"] == "failed":
+            cat.failed(args.out, ds.attrs["reason"])
+        else:
+            cat.complete(args.out)
+    print(f"{args.out}: {len(args.parts)} parts, taps 0..{ds.attrs['taps_done']}, status {ds.attrs['status']}")
 
 
 def _where(items):
@@ -67,7 +98,10 @@ def _catalog(args):
         _show(cat.datasets(), args.format)
         return
     cols = [c for c in args.columns.split(",") if c] if args.columns else None
-    _show(cat.realizations(model=args.model, sweep=args.sweep, status=args.status, where=_where(args.where),
+    status = ("running", "partial") if args.in_progress else args.status
+    if args.in_progress and cols is None:
+        cols = ["path", "sweep", "seed", "status", "taps_done", "taps_requested", "updated"]
+    _show(cat.realizations(model=args.model, sweep=args.sweep, status=status, where=_where(args.where),
                            columns=cols), args.format)
 
 
@@ -76,7 +110,8 @@ def _pull(args):
     from analysis.stats.ensemble import pull
     ds = pull(Catalog(args.db), args.sweep, _where(args.where))
     from analysis.store.files import write_atomic
-    write_atomic(ds, args.out)
+    from analysis.store.realization import encoding
+    write_atomic(ds, args.out, encoding=encoding(ds))
     dims = ", ".join(f"{k}={v}" for k, v in ds.sizes.items())
     print(f"{args.out}: {dims}")
 
@@ -85,12 +120,15 @@ def _plan(args):
     from analysis.run.cost import plan
     table = plan(args.config, args.db)
     _show(table, "table")
-    print(f"total: {table['jobs'].sum()} realizations, {table['core_hours'].sum():.3g} core-hours")
+    print(f"total: {table['realizations'].sum()} realizations in {table['jobs'].sum()} jobs, "
+          f"{table['core_hours'].sum():.3g} core-hours, longest job {table['longest_job_hours'].max():.3g} h, "
+          f"disk at most {table['disk_GB'].sum():.3g} GB (uncompressed bound)")
 
 
 def _configuration_errors():
     """Errors that mean the scene asks for something impossible: exit code 2."""
-    errors = [scenes.SceneError]
+    from analysis.store.realization import RealizationFormatError
+    errors = [scenes.SceneError, RealizationFormatError]
     try:
         from simcore.dem.params import DEMTimestepError
         errors.append(DEMTimestepError)
@@ -113,18 +151,33 @@ def main(argv=None):
                    help="continue the realization in --out (or its .partial.nc) to --taps")
     p.add_argument("--checkpoint-seconds", type=float, default=300.0,
                    help="save progress to OUT.partial.nc this often (default 300 s)")
-    p.add_argument("--checkpoint", help="kept copy of this realization: continue from it when it matches "
-                   "(same scene and seed, no more taps), refresh it afterwards")
+    p.add_argument("--first-tap", type=int, default=0,
+                   help="write only taps FIRST..TAPS (a segment of a chained realization; needs --start-from)")
+    p.add_argument("--start-from", metavar="PART", help="the part (segment file) ending at tap FIRST-1 whose state this continues")
+    p.add_argument("--supersede", action="append", default=[], metavar="FILE",
+                   help="an older, shorter file of these taps (same first tap): continued from, removed when done")
+    p.add_argument("--record-failure", action="store_true",
+                   help="a failed run writes --out with status 'failed' and the reason, and exits 0 (the workflow's mode)")
+    p.add_argument("--realization", metavar="FILE", help="the realization a segment belongs to (its catalog row)")
+    p.add_argument("--realization-taps", type=int, help="taps of the whole realization (catalog), default --taps")
     p.add_argument("--catalog", help="results database to record the run in (e.g. results/catalog.sqlite)")
     p.add_argument("--sweep", help="sweep name recorded in the catalog")
     p.add_argument("--swept", default="", help="comma-separated swept scene keys recorded in the catalog")
     p.set_defaults(func=_simulate)
 
+    p = sub.add_parser("combine", help="combine the parts (segments) of a realization into its file")
+    p.add_argument("parts", nargs="+", help="part files in tap order")
+    p.add_argument("--out", required=True)
+    p.add_argument("--catalog", help="results database to record the realization in")
+    p.set_defaults(func=_combine)
+
     p = sub.add_parser("catalog", help="query the results database into a table")
     p.add_argument("--db", default="results/catalog.sqlite")
     p.add_argument("--model", choices=["mc", "dem"])
     p.add_argument("--sweep")
-    p.add_argument("--status", help="complete, running, failed, missing, modified")
+    p.add_argument("--status", help="complete, running, partial (between segments), failed, missing, modified")
+    p.add_argument("--in-progress", action="store_true",
+                   help="only realizations not finished yet (running or between segments), with taps_done / taps_requested")
     p.add_argument("--where", action="append", default=[], metavar="KEY=VALUE",
                    help="scene key equal to a value, e.g. --where drive.Gamma=2 (repeatable)")
     p.add_argument("--columns", help="comma-separated columns to show (any scene key too)")
@@ -150,8 +203,10 @@ def main(argv=None):
     except _configuration_errors() as exc:
         print(f"taprelax: error: {exc}", file=sys.stderr)
         return 2
-    except (RuntimeError, ValueError, FloatingPointError) as exc:
-        print(f"taprelax: run failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+    except (RuntimeError, ValueError, FloatingPointError, OSError) as exc:
+        from analysis.run.runner import RunFailed
+        what = "" if isinstance(exc, RunFailed) else f"{type(exc).__name__}: "
+        print(f"taprelax: run failed: {what}{exc}", file=sys.stderr)
         return 1
     return 0
 

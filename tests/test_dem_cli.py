@@ -20,7 +20,7 @@ def test_a_dem_scene_writes_the_same_observables_plus_its_diagnostics(tmp_path):
         for v in ["nu", "nu_global", "height", "coordination", "wall_time", "dem_steps", "dem_dt",
                   "dem_kinetic_energy", "dem_max_overlap", "dem_sliding_fraction"]:
             assert ds[v].dims == ("tap",), v
-        assert ds["n_bar"].dims == ("tap", "y") and ds["position"].shape == (72, 3)
+        assert ds["n_bar"].dims == ("profile_tap", "y") and ds["position"].shape == (72, 3)
         assert ds.attrs["model"] == "dem" and ds.attrs["material.friction"] == 0.1
         assert np.all(ds["dem_max_overlap"].values[1:] < 0.01)   # taps: below 1 % of d even at K1 = 1e5
         assert ds["dem_max_overlap"].values[0] < 0.05             # the pour's impacts: below the instability limit

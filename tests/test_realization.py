@@ -40,16 +40,19 @@ def test_the_file_holds_every_observable_and_diagnostic(tmp_path):
                   "mc_steps", "mc_acceptance", "mc_delta", "mc_budget_hit"]:
             assert ds[v].dims == ("tap",) and ds.sizes["tap"] == 3
         for v in ["n_bar", "nu_profile"]:
-            assert ds[v].dims == ("tap", "y")
+            assert ds[v].dims == ("profile_tap", "y") and ds[v].dtype == np.float32
+        assert list(ds["profile_tap"].values) == [0, 1, 2]      # every tap up to 100 by default
+        assert ds.attrs["format_version"] == 2 and ds.attrs["first_tap"] == 0
         assert ds["position"].shape == (144, 3) and ds["position"].attrs["units"] == "d"
         assert ds["y"].attrs["units"] == "d"
         assert ds.attrs["model"] == "mc" and ds.attrs["seed"] == 4 and ds.attrs["n_particles"] == 144
         assert ds.attrs["tap.gamma"] == 0.25 and ds.attrs["status"] == "complete"
         assert "version.numba" in ds.attrs and ds.attrs["code_version"]
         assert np.all(ds["wall_time"].values > 0)
-        assert np.all(ds["n_bar"].sum("y").values + ds["n_bar_outside"].values == pytest.approx(1.0))
+        assert np.all(ds["n_bar"].sum("y").values + ds["n_bar_outside"].values == pytest.approx(1.0, abs=1e-6))
         assert list(ds["snapshot"].values) == [0]
-    assert not list(tmp_path.glob(".*.tmp*")) and not list(tmp_path.glob("*.partial.nc"))
+        assert ds["nu"].encoding["zlib"] and ds["nu"].encoding["shuffle"]
+    assert not list(tmp_path.glob(".*.tmp*")) and not list(tmp_path.glob("*.parts"))
 
 
 def test_same_seed_same_file_and_another_seed_differs(tmp_path):
@@ -140,13 +143,75 @@ def test_a_failing_tap_keeps_the_completed_taps_and_resume_finishes_them(tmp_pat
 
     out = tmp_path / "r.nc"
     monkeypatch.setattr(mc.MCSimulation, "tap", failing_tap)
-    with pytest.raises(FloatingPointError):
+    with pytest.raises(runner.RunFailed, match="injected failure in tap 2"):
         runner.simulate(scene, 5, 3, out)
     assert not out.exists()                                 # nothing that looks complete
-    part = runner.partial_path(out)
-    with xr.open_dataset(part) as ds:
+    parts = sorted(runner.parts_dir(out).glob("*.nc"))
+    assert [p.name for p in parts] == ["taps~0-1.nc"]
+    with xr.open_dataset(parts[0]) as ds:
         assert ds.attrs["status"] == "partial" and ds.attrs["taps_done"] == 1
+    with pytest.raises(SceneError, match="--resume"):       # the saved taps are never overwritten silently
+        runner.simulate(scene, 5, 3, out)
     monkeypatch.setattr(mc.MCSimulation, "tap", real_tap)
     runner.simulate(scene, 5, 3, out, resume=True)
-    assert not part.exists()
+    assert not runner.parts_dir(out).exists()
     assert_same_realization(long, out)
+
+
+def test_progress_saves_are_parts_and_the_result_equals_one_run(tmp_path):
+    """checkpoint_seconds=0 saves a part after every tap: each save writes only its own taps,
+    and the combined file is bit for bit the uninterrupted run."""
+    from analysis.run import runner
+    scene = load(SMALL, ["n_particles=144", "settle.check_interval_per_particle=350"])
+    long, saved = tmp_path / "long.nc", tmp_path / "saved.nc"
+    runner.simulate(scene, 6, 3, long)
+    r = runner.Realization(scene, 6, 3, saved)
+    r.run(checkpoint_seconds=0.0)
+    names = [p.name for p in r.chain]
+    assert names == ["taps~0-1.nc", "taps~2-2.nc"]      # the first save after tap 1; tap 3 is the unsaved tail
+    for p, taps in zip(r.chain, ([0, 1], [2])):
+        with xr.open_dataset(p) as ds:
+            assert list(ds["tap"].values) == taps
+    from analysis.store.realization import write_realization
+    write_realization(r.result(), saved)
+    assert_same_realization(long, saved)
+
+
+def test_segments_started_from_the_part_before_combine_to_one_run(tmp_path):
+    from analysis.run import runner
+    scene = load(SMALL, ["n_particles=144", "settle.check_interval_per_particle=350"])
+    long = tmp_path / "long.nc"
+    runner.simulate(dict(scene, taps=4), 2, 4, long)
+    a, b, c = (tmp_path / f"{k}.nc" for k in "abc")
+    runner.simulate(dict(scene, taps=1), 2, 1, a)
+    runner.simulate(dict(scene, taps=3), 2, 3, b, first_tap=2, start_from=a)
+    runner.simulate(dict(scene, taps=4), 2, 4, c, first_tap=4, start_from=b)
+    with xr.open_dataset(b) as ds:
+        assert list(ds["tap"].values) == [2, 3] and ds.attrs["first_tap"] == 2
+    out = tmp_path / "combined.nc"
+    runner.combine_files([a, b, c], out)
+    assert_same_realization(long, out)
+    with pytest.raises(ValueError, match="not contiguous"):
+        runner.combine_files([a, c], tmp_path / "gap.nc")
+
+
+def test_profiles_follow_their_schedule_and_per_tap_scalars_every_tap(tmp_path):
+    from analysis.store.realization import scheduled_profile_taps
+    scene = load(SMALL, ["observe.profiles={every_tap_until: 10, per_decade: 10, taps: [14]}"])
+    assert scheduled_profile_taps(scene, 30) == list(range(11)) + [13, 14, 16, 20, 25]
+    assert scheduled_profile_taps(load(SMALL), 10**5)[-5:] == [40000, 50000, 63000, 79000, 100000]
+    out = run(tmp_path, "r.nc", "--taps", "5", "--set", "observe.profiles={every_tap_until: 1, per_decade: 0, taps: [3]}")
+    with xr.open_dataset(out) as ds:
+        assert list(ds["profile_tap"].values) == [0, 1, 3] and ds.sizes["tap"] == 6
+        assert ds["coordination_distribution"].dims == ("profile_tap", "n_contacts")
+
+
+def test_a_file_of_the_older_format_is_refused_with_how_to_regenerate(tmp_path, capsys):
+    out = run(tmp_path, "r.nc", "--taps", "1")
+    with xr.open_dataset(out) as ds:
+        old = ds.load()
+    del old.attrs["format_version"]
+    old.to_netcdf(tmp_path / "old.nc")
+    code = main(["simulate", SMALL, *FAST, "--out", str(tmp_path / "old.nc"), "--taps", "2", "--resume"])
+    err = capsys.readouterr().err
+    assert code == 2 and "format 1" in err and "regenerate" in err

@@ -69,6 +69,7 @@ class Sweep:
     scenes: dict = field(default_factory=dict)   # path pattern -> validated scene
     sets: dict = field(default_factory=dict)     # path pattern -> ["key=value", ...] scene overrides
     seeds: dict = field(default_factory=dict)    # path pattern -> seed
+    segments: dict = field(default_factory=dict)  # path pattern -> [(first tap, last tap), ...], one per job
 
     @property
     def swept(self):
@@ -96,7 +97,35 @@ def _overrides(mapping):
     return out
 
 
-def load_sweeps(config: dict):
+def nice_floor(x):
+    """The largest 1, 2 or 5 x 10^k not above x (at least 1)."""
+    if x < 1:
+        return 1
+    k = 10 ** int(np.floor(np.log10(x)))
+    return int(max(m * k for m in (1, 2, 5) if m * k <= x))
+
+
+def segment_taps(segment, scene, seconds_per_tap=None):
+    """Taps per job for a `segment` spec ({taps: K} or {hours: H}) and a scene; None: no
+    limit.  Hours need `seconds_per_tap(scene)`, the cost estimate (analysis.run.cost)."""
+    if not segment:
+        return None
+    if "taps" in segment:
+        return int(segment["taps"])
+    if seconds_per_tap is None:
+        raise SceneError("segment: {hours: ...} needs a cost estimate (load_sweeps(..., seconds_per_tap=...))")
+    return nice_floor(segment["hours"] * 3600.0 / seconds_per_tap(scene))
+
+
+def segment_bounds(taps, per_segment):
+    """[(first, last), ...]: taps 0..per_segment, then per_segment more each, the last one ending at `taps`."""
+    if per_segment is None or taps <= per_segment:
+        return [(0, taps)]
+    ends = list(range(per_segment, taps, per_segment)) + [taps]
+    return [(0 if k == 0 else ends[k - 1] + 1, e) for k, e in enumerate(ends)]
+
+
+def load_sweeps(config: dict, seconds_per_tap=None):
     """Sweeps of a (schema-validated) configuration; every realization's scene is checked."""
     sweeps = {}
     for name, spec in config.get("sweeps", {}).items():
@@ -119,12 +148,14 @@ def load_sweeps(config: dict):
             except SceneError as exc:
                 raise SceneError(f"sweep '{name}', realization {pattern}: {exc}") from None
             sw.scenes[pattern], sw.sets[pattern], sw.seeds[pattern] = scene, sets, int(row["seed"])
+            sw.segments[pattern] = segment_bounds(sw.taps, segment_taps(spec.get("segment", config.get("segment")),
+                                                                        scene, seconds_per_tap))
             sw.model = scene["model"]
         sweeps[name] = sw
     return sweeps
 
 
-def load_config(path):
+def load_config(path, seconds_per_tap=None):
     """Read and validate a sweep configuration file (schema, then every scene)."""
     import jsonschema
     with open(path) as fh:
@@ -134,4 +165,4 @@ def load_config(path):
     if errors:
         lines = [f"  {'.'.join(map(str, e.absolute_path)) or '(top level)'}: {e.message}" for e in errors]
         raise SceneError(f"invalid sweep configuration {path}:\n" + "\n".join(lines))
-    return config, load_sweeps(config)
+    return config, load_sweeps(config, seconds_per_tap)

@@ -99,7 +99,7 @@ def profiles(ds, swept, path, title):
         ax.set_title(label or title, fontsize=9)
         ax.legend(fontsize=7)
         m = axes[1, col]
-        mesh = m.pcolormesh(s["tap"], s["y"], s["map_n_bar_mean"].transpose("y", "tap"), shading="nearest")
+        mesh = m.pcolormesh(s["map_tap"], s["y"], s["map_n_bar_mean"].transpose("y", "map_tap"), shading="nearest")
         fig.colorbar(mesh, ax=m, label=r"$\bar n(y)$ (fraction of centres per bin)")
         m.set_xlabel("tap number n")
         m.set_ylabel("y / d")
@@ -125,7 +125,7 @@ def coordination(ds, swept, path, title):
         e = None if err is None else err.sel({d: s[d] for d in swept if d in err.dims}).squeeze() if swept else err.squeeze()
         b.errorbar(ds["n_contacts"], p, yerr=e, fmt="o-", ms=3, label=label)
     b.set_xlabel(r"contacts per sphere $N_c$")
-    b.set_ylabel(r"$P(N_c)$ at the last tap (±1 s.e.)")
+    b.set_ylabel(r"$P(N_c)$ at the last profile tap (±1 s.e.)")
     if swept:
         b.legend(fontsize=7)
     _save(fig, path)

@@ -31,10 +31,12 @@ def cube_of(ens):
 
 
 def _profile_taps(ens, taps=None):
-    n = int(ens["tap"].max())
-    if taps:
-        return [t for t in taps if t <= n]
-    return sorted({0, n // 10, n // 3, n})
+    """Profile taps to show: the ones asked for, else about 0, n/10, n/3 and n; each the
+    nearest tap whose profiles were kept (observe.profiles)."""
+    kept = ens["profile_tap"].values if "profile_tap" in ens.dims else ens["tap"].values
+    n = int(kept.max())
+    wanted = [t for t in taps if t <= n] if taps else [0, n // 10, n // 3, n]
+    return sorted({int(kept[np.abs(kept - t).argmin()]) for t in wanted})
 
 
 def product_nu_vs_tap(ens, swept, **_):
@@ -112,8 +114,13 @@ def product_profiles(ens, swept, taps=None, **_):
     cube = cube_of(ens)
     taps = _profile_taps(ens, taps)
     prof = M.ensemble_profiles(cube, taps)
-    prof = prof.rename({"tap": "profile_tap"})
+    if "tap" in prof.dims:
+        prof = prof.rename({"tap": "profile_tap"})
     nbar_map = M.profile_map(cube, "n_bar")
+    if "tap" in nbar_map.dims:
+        nbar_map = nbar_map.rename({"tap": "map_tap"})
+    else:
+        nbar_map = nbar_map.rename({"profile_tap": "map_tap"})
     nbar_map = nbar_map.rename({v: f"map_{v}" for v in nbar_map.data_vars})
     ds = xr.merge([prof, nbar_map], combine_attrs="drop")
     top = float(ens["height_mean"].max()) + 1.0 if "height_mean" in ens else None
@@ -126,7 +133,7 @@ def product_profiles(ens, swept, taps=None, **_):
 def product_coordination(ens, swept, **_):
     cube = cube_of(ens)
     points, line = M.coordination_against_nu(cube)
-    dist = M.contact_distribution(cube, taps=[int(ens["tap"].max())])
+    dist = M.contact_distribution(cube, taps=_profile_taps(ens, [int(ens["tap"].max())]))
     dist = dist.rename({v: f"distribution_{v}" for v in dist.data_vars})
     ds = xr.merge([points, dist], combine_attrs="drop")
     ds.attrs = {"title": "<N_c> against nu (weighted regression) and the contact-number distribution",
@@ -215,7 +222,7 @@ def ensemble_dataset(cube, analyses, series=None):
     if "nu_vs_time" not in analyses:
         drop += ["series_time", "series_nu"]
     cube = cube.drop_vars([v for v in drop if v in cube])
-    cube = cube.drop_dims([d for d in ("y", "n_contacts", "sample") if d in cube.dims and
+    cube = cube.drop_dims([d for d in ("y", "n_contacts", "sample", "profile_tap") if d in cube.dims and
                            not any(d in cube[v].dims for v in cube.data_vars)])
     summary = summarize(cube)
     parts = [cube, summary] + ([series] if series is not None and "nu_vs_time" in analyses else [])

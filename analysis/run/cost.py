@@ -1,4 +1,4 @@
-"""What a sweep will cost before it runs, from measured throughput.
+"""What a sweep will cost before it runs: core-hours, jobs and disk, from measured throughput.
 
 MC: a settle costs steps, and steps per particle are nearly independent of N
 (the check interval and the step-size schedule scale with N): on the 3456
@@ -37,6 +37,16 @@ def realization_seconds(scene, taps):
     return steps * n / DEM_PARTICLE_STEPS_PER_SECOND
 
 
+def seconds_per_tap(scene):
+    """Estimated wall time (s, one core) of one tap of a validated scene."""
+    return realization_seconds(scene, 1) - realization_seconds(scene, 0)
+
+
+def segment_seconds(scene, first, last):
+    """Estimated wall time of the job that runs taps first..last (tap 0: the initial state)."""
+    return (realization_seconds(scene, 0) if first == 0 else 0.0) + seconds_per_tap(scene) * (last - max(first, 1) + 1)
+
+
 def measured_seconds_per_tap(db, model, n):
     """Median measured wall time per tap of complete realizations of (model, N), or None."""
     if not db or not Path(db).exists():
@@ -49,26 +59,63 @@ def measured_seconds_per_tap(db, model, n):
     return float((df["wall_time"] / (df["taps_done"] + 1)).median())
 
 
+# Disk: upper bounds of the uncompressed sizes (the files are compressed; benchmarks/storage.py
+# measures the real size).  Per tap: the scalars (observables and diagnostics, 8 bytes each);
+# per profile tap: nu(y), n_bar(y) and P(N_c) as float32; per state (a realization's final
+# state and every segment's): the checkpoint and the final positions.
+SCALARS_PER_TAP = 20
+MC_STATE_BYTES_PER_PARTICLE = 2 * 3 * 8
+DEM_STATE_BYTES_PER_PARTICLE = 2200     # positions ... tangential histories of 32 partners (mostly zeros)
+
+
+def realization_bytes(scene, taps):
+    """Upper bound of the size (bytes) of one realization file of `taps` taps."""
+    from analysis.store.realization import scheduled_profile_taps
+    from analysis.config.build import profile_top
+    n = scene["n_particles"]
+    bins = int(math.ceil(profile_top(scene) / scene["observe"]["bin_width"]))
+    per_tap = SCALARS_PER_TAP * 8
+    if scene["model"] == "dem" and scene["record"]["nu_time_series"]:
+        dr = scene["drive"]
+        span = (dr["duration"] or 0.0) + max(dr["relax_time"], dr["relax_max"]) + 0.5 / dr["frequency"]
+        per_tap += 2 * 8 * int(span / scene["record"]["series_interval"] + 2)
+    profiles = len(scheduled_profile_taps(scene, taps)) * (2 * bins + 16) * 4
+    snapshots = len([t for t in scene["observe"]["snapshots"] if t <= taps]) * n * 3 * 8
+    return (taps + 1) * per_tap + profiles + snapshots + state_bytes(scene)
+
+
+def state_bytes(scene):
+    per = MC_STATE_BYTES_PER_PARTICLE if scene["model"] == "mc" else DEM_STATE_BYTES_PER_PARTICLE
+    return scene["n_particles"] * per
+
+
 def plan(config_path, db=None):
+    """Per sweep: realizations, jobs (segments), core-hours, the longest job, and disk."""
     from analysis.config.sweep import load_config
-    _, sweeps = load_config(config_path)
+    _, sweeps = load_config(config_path, seconds_per_tap)
     rows = []
     for name, sw in sweeps.items():
-        seconds = 0.0
+        seconds, longest, disk, jobs = 0.0, 0.0, 0.0, 0
         source = "throughput model"
-        for scene in sw.scenes.values():
+        for pattern, scene in sw.scenes.items():
+            segments = sw.segments[pattern]
+            jobs += len(segments)
             measured = measured_seconds_per_tap(db, scene["model"], scene["n_particles"])
             if measured is not None:
                 seconds += measured * (sw.taps + 1)
+                longest = max(longest, measured * max(b - a + 1 for a, b in segments))
                 source = "catalog (measured)"
             else:
                 seconds += realization_seconds(scene, sw.taps)
-        rows.append({"sweep": name, "model": sw.model, "jobs": len(sw.scenes), "taps": sw.taps,
-                     "core_hours": seconds / 3600.0, "per_job_minutes": seconds / 60.0 / max(len(sw.scenes), 1),
-                     "estimate": source})
+                longest = max(longest, max(segment_seconds(scene, a, b) for a, b in segments))
+            # the realization file, its segment files (the same taps again) and each segment's state
+            disk += 2 * realization_bytes(scene, sw.taps) + (len(segments) - 1) * state_bytes(scene)
+        rows.append({"sweep": name, "model": sw.model, "realizations": len(sw.scenes), "taps": sw.taps,
+                     "jobs": jobs, "core_hours": seconds / 3600.0, "longest_job_hours": longest / 3600.0,
+                     "disk_GB": disk / 1e9, "estimate": source})
     return pd.DataFrame(rows)
 
 
-def slurm_runtime_minutes(scene, taps):
-    """A SLURM time limit: twice the estimate plus 10 minutes, in whole minutes."""
-    return int(math.ceil(2 * realization_seconds(scene, taps) / 60.0 + 10))
+def slurm_runtime_minutes(scene, first, last):
+    """A SLURM time limit for the job of taps first..last: twice its estimate plus 10 minutes."""
+    return int(math.ceil(2 * segment_seconds(scene, first, last) / 60.0 + 10))

@@ -4,12 +4,17 @@ The runner talks to a model only through the simulation interface
 (`simcore.Simulation`: prepare, tap, positions_in_d, floor_height_in_d,
 checkpoint, restore, diagnostics; `simcore.RecordsTimeSeries` when a model
 records nu against time).  Tap k draws from `stage_rng(seed, k)`, so a realization resumed
-from its file continues exactly as an uninterrupted run would.
+from a saved state continues exactly as an uninterrupted run would.
 
-While running, the state is saved every `checkpoint_seconds` to
-`<out>.partial.nc` (status "partial"); the final file is written only when all
-taps are done, and the partial file is then removed.  If a tap fails, the taps
-before it stay in the partial file and the error propagates.
+Progress is saved as *parts* (analysis.realization): every
+`checkpoint_seconds` the taps recorded since the last save go to a new file
+`<out>.parts/taps~A-B.nc` with the state after tap B, so a save costs the same
+whatever the number of taps done.  When all taps are done the parts are
+combined into `out` (one write) and removed.  A run that fails or is killed
+keeps its parts: `--resume` continues from the last one.
+
+An output may cover only taps first_tap..taps (a workflow segment): it then
+starts from the state at the end of `start_from`, the part before it.
 """
 import sys
 import time
@@ -20,14 +25,22 @@ from simcore.observables import observe
 from simcore.rng import stage_rng
 
 from analysis.store import realization
-from analysis.store.files import copy_atomic, write_atomic
+from analysis.store.realization import RealizationFormatError
 from analysis.config.build import build_simulation, observation_params
 from analysis.config.scene import SceneError
 
 
-def partial_path(out):
+class RunFailed(RuntimeError):
+    """A run that failed; `saved` says where its completed taps are."""
+
+
+def parts_dir(out):
     out = Path(out)
-    return out.with_name(out.name + ".partial.nc")
+    return out.with_name(out.name + ".parts")
+
+
+def part_name(first, last):
+    return f"taps~{first}-{last}.nc"
 
 
 def _comparable(scene):
@@ -35,16 +48,27 @@ def _comparable(scene):
 
 
 class Realization:
-    def __init__(self, scene, seed, taps, out):
+    def __init__(self, scene, seed, taps, out, first_tap=0):
         self.scene, self.seed, self.taps, self.out = scene, int(seed), int(taps), Path(out)
+        self.first_tap = int(first_tap)
         self.sim: Simulation = build_simulation(scene)
         self.obs = observation_params(scene)
-        self.records, self.snapshots = [], {}
+        self.kept_profile = realization.profile_schedule(scene)
         self.wanted_snapshots = set(scene["observe"]["snapshots"])
+        self.chain = []            # saved parts (paths) holding taps first_tap .. next_tap - 1
+        self.next_tap = self.first_tap
+        self._fresh()
+
+    def _fresh(self):
+        """Records and snapshots of the taps not saved yet."""
+        self.records, self.snapshots, self.unsaved_from = [], {}, self.next_tap
 
     def _record(self, k, diag, wall):
         pos = self.sim.positions_in_d()
         rec = observe(pos, self.obs, self.sim.floor_height_in_d())
+        if not self.kept_profile(k):
+            for name in realization.SCHEDULED:
+                del rec[name]
         rec.update(diag)
         rec["wall_time"] = wall
         series = self.sim.time_series() if isinstance(self.sim, RecordsTimeSeries) else None
@@ -53,104 +77,219 @@ class Realization:
         self.records.append(rec)
         if k in self.wanted_snapshots:
             self.snapshots[k] = pos.copy()
+        self.next_tap = k + 1
 
-    def resume_from(self, path):
-        problem = incompatibility(path, self.scene, self.seed, self.taps)
+    def continue_from(self, chain):
+        """Take the saved parts `chain` (contiguous from first_tap) as done and restore
+        the state at the end of the last one."""
+        last = realization.open_realization(chain[-1])
+        self.sim.restore(realization.state_of(last))
+        self.chain = list(chain)
+        self.next_tap = int(last.attrs["taps_done"]) + 1
+        self._fresh()
+
+    def restore_state(self, path):
+        """Start from the state at the end of another part (the segment before this one)."""
+        ds = realization.open_realization(path)
+        problem = _mismatch(ds, self.scene, self.seed)
         if problem:
-            raise SceneError(f"--resume: {path} {problem}")
-        _, _, records, snapshots, checkpoint = realization.read_for_resume(path)
-        self.records, self.snapshots = records, snapshots
-        self.sim.restore(checkpoint)
+            raise SceneError(f"--start-from: {path} {problem}")
+        if int(ds.attrs["taps_done"]) != self.first_tap - 1:
+            raise SceneError(f"--start-from: {path} ends at tap {ds.attrs['taps_done']}, "
+                             f"this part starts at tap {self.first_tap}")
+        self.sim.restore(realization.state_of(ds))
 
-    def dataset(self, state=None):
-        """The dataset of the taps recorded so far; `state` = (positions, checkpoint)
-        taken before a tap that failed, else the simulation's current state."""
+    def dataset(self, state=None, reason=None):
+        """The dataset of the unsaved taps; `state` = (positions, checkpoint) taken before
+        a tap that failed, else the simulation's current state."""
         positions, checkpoint = state or (self.sim.positions_in_d(), self.sim.checkpoint())
-        cost = {"wall_time_total": float(sum(r["wall_time"] for r in self.records))}
-        for name in ("mc_steps", "dem_steps"):
-            if name in self.sim.diagnostics:
-                cost[name.replace("_steps", "_steps_total")] = int(sum(r[name] for r in self.records))
-        return realization.build_dataset(
+        ds = realization.build_dataset(
             self.scene, self.seed, self.records, self.obs.bin_centres, positions,
-            self.snapshots, checkpoint, self.sim.diagnostics, self.taps, cost)
+            self.snapshots, checkpoint, self.sim.diagnostics, self.taps, first_tap=self.unsaved_from,
+            reason=reason)
+        ds.attrs.update({f"cost.{k}": v for k, v in realization.cost_of(ds).items()})
+        return ds
+
+    def save_part(self, state=None):
+        """Write the unsaved taps as the next part of the chain (constant work per save)."""
+        if not self.records:
+            return
+        path = parts_dir(self.out) / part_name(self.unsaved_from, self.next_tap - 1)
+        realization.write_realization(self.dataset(state), path)
+        self.chain.append(path)
+        self._fresh()
+
+    def result(self, reason=None):
+        """The whole output: the saved chain and the unsaved taps, combined."""
+        pieces = [realization.open_realization(p) for p in self.chain]
+        if self.records or not pieces:
+            pieces.append(self.dataset(reason=reason))
+        ds = realization.combine(pieces)
+        if reason:
+            ds.attrs.update(status="failed", reason=str(reason))
+        return ds
 
     def run(self, progress=None, checkpoint_seconds=300.0):
-        part = partial_path(self.out)
-        if not self.records:
+        if self.next_tap == 0:
             t0 = time.perf_counter()
             diag = self.sim.prepare(stage_rng(self.seed, 0))
             self._record(0, diag, time.perf_counter() - t0)
         last_save = time.perf_counter()
-        start = len(self.records)
-        bar = progress(total=self.taps, initial=start - 1) if progress else None
-        for k in range(start, self.taps + 1):
+        bar = progress(total=self.taps - self.first_tap, initial=self.next_tap - self.first_tap) if progress else None
+        for k in range(self.next_tap, self.taps + 1):
             before = (self.sim.positions_in_d().copy(), self.sim.checkpoint())
             t0 = time.perf_counter()
             try:
                 diag = self.sim.tap(k, stage_rng(self.seed, k))
             except Exception:
-                # keep every completed tap: the state before the failing one goes to the partial file
-                write_atomic(self.dataset(before), part)
+                # keep every completed tap: they and the state before the failing one become a part
+                self.save_part(before)
                 raise
             self._record(k, diag, time.perf_counter() - t0)
             if bar:
                 bar.update(1)
                 bar.set_postfix(nu=f"{self.records[-1]['nu']:.4f}")
             if time.perf_counter() - last_save > checkpoint_seconds and k < self.taps:
-                write_atomic(self.dataset(), part)
+                self.save_part()
                 last_save = time.perf_counter()
         if bar:
             bar.close()
-        write_atomic(self.dataset(), self.out)
-        if part.exists():
-            part.unlink()
-        return self.records
 
 
-def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_seconds=300.0, checkpoint=None):
-    """Run (or continue) one realization and write it to `out`.
-
-    resume: continue from `out` or its partial file (a different scene is an error).
-    checkpoint: a kept copy of this realization (the workflow's checkpoint store):
-    continued from when it holds the same scene and seed and no more taps than
-    asked for, else ignored; refreshed with the result."""
-    r = Realization(scene, seed, taps, out)
-    sources = [p for p in (Path(out), partial_path(out)) if resume and p.exists()]
-    if checkpoint is not None and Path(checkpoint).exists():
-        problem = incompatibility(checkpoint, scene, seed, taps)
-        if problem:
-            print(f"taprelax: starting afresh, not from {checkpoint}: it {problem}", file=sys.stderr)
-        else:
-            sources.append(Path(checkpoint))
-    if sources:
-        r.resume_from(max(sources, key=_taps_in))
-    records = r.run(progress=progress, checkpoint_seconds=checkpoint_seconds)
-    if checkpoint is not None:
-        copy_atomic(out, checkpoint)
-    return records
-
-
-def incompatibility(path, scene, seed, taps):
-    """Why the realization file at `path` cannot be continued to `taps` taps of (scene, seed), or None."""
-    import xarray as xr
+def _mismatch(ds, scene, seed):
+    """Why the part `ds` is not of the realization (scene, seed), or None."""
     import yaml
-    with xr.open_dataset(path) as ds:
-        old_scene, old_seed, done = yaml.safe_load(ds.attrs["scene"]), int(ds.attrs["seed"]), int(ds.attrs["taps_done"])
+    old_scene, old_seed = yaml.safe_load(ds.attrs["scene"]), int(ds.attrs["seed"])
     if old_seed != int(seed):
         return f"was run with seed {old_seed}, not {seed}"
     if _comparable(old_scene) != _comparable(scene):
         diff = sorted(k for k in set(old_scene) | set(scene)
                       if k not in ("taps", "seed") and old_scene.get(k) != scene.get(k))
         return f"was run with a different scene (sections differing: {diff}); only the number of taps may change"
+    return None
+
+
+def incompatibility(path, scene, seed, taps):
+    """Why the realization file at `path` cannot be continued to `taps` taps of (scene, seed), or None."""
+    try:
+        ds = realization.open_realization(path)
+    except RealizationFormatError as exc:
+        return str(exc).removeprefix(f"{path} ")
+    problem = _mismatch(ds, scene, seed)
+    if problem:
+        return problem
+    if ds.attrs.get("status") == "failed":
+        return f"holds a failed run ({ds.attrs.get('reason', 'no reason recorded')})"
+    done = int(ds.attrs["taps_done"])
     if done > taps:
         return f"already holds {done} taps, more than the {taps} asked for"
     return None
 
 
-def _taps_in(path):
+def _span(path):
+    """(first tap, last tap) of a part, from its attributes."""
     import xarray as xr
     with xr.open_dataset(path) as ds:
-        return int(ds.attrs.get("taps_done", -1))
+        return int(ds.attrs.get("first_tap", 0)), int(ds.attrs["taps_done"])
+
+
+def find_chain(candidates, scene, seed, first_tap, taps):
+    """The longest run of candidate parts that is contiguous from first_tap, ends at or
+    before `taps` and belongs to (scene, seed); unusable candidates are reported."""
+    spans = {}
+    for path in candidates:
+        problem = incompatibility(path, scene, seed, taps)
+        if problem:
+            print(f"taprelax: not continuing from {path}: it {problem}", file=sys.stderr)
+            continue
+        spans[Path(path)] = _span(path)
+    chain, at = [], first_tap
+    while True:
+        nxt = [p for p, (a, b) in spans.items() if a == at]
+        if not nxt:
+            return chain
+        best = max(nxt, key=lambda p: spans[p][1])
+        chain.append(best)
+        at = spans[best][1] + 1
+
+
+def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_seconds=300.0,
+             first_tap=0, start_from=None, supersede=(), record_failure=False):
+    """Run (or continue) one realization's taps first_tap..taps and write them to `out`.
+
+    resume: continue from `out` and from the parts of an unfinished run in `out`.parts/
+    (a different scene is an error).  start_from: the part ending at tap first_tap - 1
+    whose final state this output continues (a workflow segment).  supersede: older
+    files of this output (same first tap, fewer taps): continued from when they
+    match, removed once `out` is written.  record_failure: a failed run writes `out`
+    with status "failed" and its reason (and the completed taps) instead of raising.
+    Returns the written dataset."""
+    out = Path(out)
+    r = Realization(scene, seed, taps, out, first_tap)
+    pdir = parts_dir(out)
+    saved = sorted(pdir.glob("taps~*.nc")) if pdir.is_dir() else []
+    if saved and not resume:
+        raise SceneError(f"{pdir} holds the saved taps of an unfinished run: add --resume to continue it, "
+                         "or remove that folder to start afresh")
+    if resume and out.exists():
+        problem = incompatibility(out, scene, seed, taps)
+        if problem:
+            raise SceneError(f"--resume: {out} {problem}")
+    candidates = ([out] if resume and out.exists() else []) + [Path(p) for p in supersede if Path(p).exists()] + saved
+    if start_from is not None:
+        upstream = realization.open_realization(start_from)
+        if upstream.attrs.get("status") == "failed":
+            if not record_failure:
+                raise RunFailed(f"{start_from} holds a failed run: {upstream.attrs.get('reason')}")
+            return _write_failed(r, out, f"the segment before failed ({start_from}): {upstream.attrs.get('reason')}")
+    chain = find_chain(candidates, scene, seed, first_tap, taps)
+    if chain:
+        r.continue_from(chain)
+    elif start_from is not None:
+        r.restore_state(start_from)
+    try:
+        r.run(progress=progress, checkpoint_seconds=checkpoint_seconds)
+    except Exception as exc:
+        reason = f"{type(exc).__name__}: {exc}"
+        if not record_failure:
+            where = f"; the completed taps are kept in {pdir}/ (continue with --resume)" if r.chain else ""
+            raise RunFailed(f"{reason}{where}") from exc
+        return _write_failed(r, out, reason)
+    ds = r.result()
+    realization.write_realization(ds, out)
+    _remove(r.chain, keep=out)
+    _remove([Path(p) for p in supersede], keep=out)
+    if pdir.is_dir() and not any(pdir.iterdir()):
+        pdir.rmdir()
+    return ds
+
+
+def _write_failed(r, out, reason):
+    """`out` as a failed run: the taps that completed, the reason; the parts stay for a retry."""
+    print(f"taprelax: run failed: {reason}", file=sys.stderr)
+    ds = r.result(reason=reason) if (r.chain or r.records) else r.dataset(reason=reason)
+    realization.write_realization(ds, out)
+    return ds
+
+
+def _remove(paths, keep):
+    for p in paths:
+        p = Path(p)
+        if p.exists() and p.resolve() != Path(keep).resolve():
+            p.unlink()
+
+
+def combine_files(paths, out):
+    """Combine contiguous parts (files, in tap order) into the realization file `out`;
+    parts after a failed one (which could not run) are left out.  Returns the dataset."""
+    parts = []
+    for p in paths:
+        parts.append(realization.open_realization(p))
+        if parts[-1].attrs.get("status") == "failed":
+            break
+    ds = realization.combine(parts)
+    realization.write_realization(ds, out)
+    return ds
 
 
 def progress_bar():

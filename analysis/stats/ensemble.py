@@ -25,6 +25,28 @@ def _per_tap_only(ds):
                                         errors="ignore")
 
 
+def finished(files, table):
+    """(files, table rows, missing) keeping the complete realizations; missing names the
+    others, one line each: "path: status: reason"."""
+    from analysis.store.realization import RealizationFormatError, open_realization
+    keep, missing = [], []
+    for k, f in enumerate(files):
+        try:
+            with xr.open_dataset(f) as ds:
+                status, reason = ds.attrs.get("status", "unknown"), ds.attrs.get("reason", "")
+                if "format_version" not in ds.attrs:
+                    open_realization(f)
+        except (OSError, RealizationFormatError) as exc:
+            status, reason = "unreadable", str(exc)
+        if status == "complete":
+            keep.append(k)
+        else:
+            missing.append(f"{f}: {status}: {reason}")
+    if not keep:
+        raise ValueError("no realization finished:\n" + "\n".join(missing))
+    return [files[k] for k in keep], table.iloc[keep].reset_index(drop=True), missing
+
+
 def open_cube(files, points):
     """files[i] is the realization at points[i] = {dim: value, ..., "seed": s}."""
     by_path = {str(Path(f).resolve()): p for f, p in zip(files, points)}

@@ -23,8 +23,15 @@ PROFILE_ATTRS = {
 }
 
 
+def tap_dim(da):
+    """The tap dimension of a variable: `profile_tap` for the profiles and distributions
+    of realization files (kept on a schedule), `tap` for per-tap variables."""
+    return "profile_tap" if "profile_tap" in da.dims else "tap"
+
+
 def _stats_dataset(cube, variables, attrs_table, taps=None):
-    sel = cube if taps is None else cube.sel(tap=list(np.atleast_1d(taps)))
+    dim = tap_dim(cube[variables[0]]) if variables else "tap"
+    sel = cube if taps is None else cube.sel({dim: list(np.atleast_1d(taps))})
     out = xr.Dataset()
     for v in variables:
         units, long_name = attrs_table.get(v, (cube[v].attrs.get("units", "1"), cube[v].attrs.get("long_name", v)))
@@ -210,8 +217,8 @@ def contact_distribution(cube: xr.Dataset, taps=None):
     every seed had bulk spheres) and the mean N_c it implies (the last bin holds 'or more',
     so this is a lower bound when it is occupied).  Seeds with an empty distribution (no
     bulk spheres) are left out."""
-    sel = cube if taps is None else cube.sel(tap=list(np.atleast_1d(taps)))
-    dist = sel["coordination_distribution"]
+    dist = cube["coordination_distribution"]
+    dist = dist if taps is None else dist.sel({tap_dim(dist): list(np.atleast_1d(taps))})
     dist = dist.where(dist.sum("n_contacts") > 0)
     ds = _stats_dataset(xr.Dataset({"coordination_distribution": dist}), ["coordination_distribution"],
                         {"coordination_distribution": ("1", "fraction of bulk spheres with N_c contacts")})

@@ -5,8 +5,13 @@ point, every scene parameter, seed, taps requested and done, status, wall
 time, code version and the file's SHA-256.  A job registers its realization as
 "running" before it starts and "complete" only after the file is in place, so
 a job that failed ("failed", with the reason) or was killed (left "running")
-is never listed as complete.  `sync` re-checks complete rows against their
-files.  One row per derived dataset (ensemble cubes, figure datasets).
+is never listed as complete.  A realization chained over several jobs
+(segments) is "running" while a segment runs and "partial" between segments,
+with taps_done / taps_requested; it is "complete" once its segments are
+combined.  The failures of each job output are counted (`failures`), so the
+workflow can retry exactly the jobs that failed.  `sync` re-checks complete
+rows against their files.  One row per derived dataset (ensemble cubes,
+figure datasets).
 """
 import hashlib
 import json
@@ -27,6 +32,8 @@ CREATE TABLE IF NOT EXISTS realizations (
     path TEXT PRIMARY KEY, sweep TEXT, model TEXT, point TEXT, params TEXT, seed INTEGER,
     taps_requested INTEGER, taps_done INTEGER, status TEXT, reason TEXT, wall_time REAL,
     code_version TEXT, checksum TEXT, updated TEXT);
+CREATE TABLE IF NOT EXISTS failures (
+    path TEXT PRIMARY KEY, count INTEGER, reason TEXT, updated TEXT);
 CREATE TABLE IF NOT EXISTS datasets (
     path TEXT PRIMARY KEY, kind TEXT, sweep TEXT, n_inputs INTEGER, checksum TEXT,
     code_version TEXT, updated TEXT);
@@ -78,15 +85,23 @@ class Catalog:
     def _file(self, key):
         return (self.path.resolve().parent / key).resolve()
 
-    def start(self, path, scene, seed, taps, sweep=None, swept=()):
+    def start(self, path, scene, seed, taps, sweep=None, swept=(), taps_done=None):
+        """A job starts on the realization `path` (taps_done: taps already in earlier segments)."""
         flat = flat_scene({k: v for k, v in scene.items() if k not in ("seed", "taps")})
         point = {k: flat.get(k) for k in swept}
+        done = None if taps_done is None or taps_done < 0 else int(taps_done)
         with closing(self._connect()) as db, db:
             db.execute("INSERT OR REPLACE INTO realizations (path, sweep, model, point, params, seed, "
                        "taps_requested, taps_done, status, reason, wall_time, code_version, checksum, updated) "
-                       "VALUES (?, ?, ?, ?, ?, ?, ?, NULL, 'running', NULL, NULL, ?, NULL, ?)",
+                       "VALUES (?, ?, ?, ?, ?, ?, ?, ?, 'running', NULL, NULL, ?, NULL, ?)",
                        (self._key(path), sweep, scene["model"], _json(point), _json(flat), int(seed), int(taps),
-                        code_version(), _now()))
+                        done, code_version(), _now()))
+
+    def progress(self, path, taps_done):
+        """A segment of the realization `path` finished: 'partial' with its taps done."""
+        with closing(self._connect()) as db, db:
+            db.execute("UPDATE realizations SET status='partial', taps_done=?, updated=? WHERE path=?",
+                       (int(taps_done), _now(), self._key(path)))
 
     def complete(self, path):
         """Record a realization file that is in place; its status is read from the file itself."""
@@ -101,10 +116,22 @@ class Catalog:
                        "reason=NULL, updated=? WHERE path=?",
                        (status, taps_done, wall, code, sha256(path), _now(), self._key(path)))
 
-    def failed(self, path, reason):
+    def failed(self, path, reason, segment=None):
+        """The realization `path` failed; `segment`: the job output whose own run failed
+        (its failure count grows, which makes the workflow retry that job)."""
         with closing(self._connect()) as db, db:
             db.execute("UPDATE realizations SET status='failed', reason=?, updated=? WHERE path=?",
                        (str(reason)[:2000], _now(), self._key(path)))
+            if segment is not None:
+                db.execute("INSERT INTO failures VALUES (?, 1, ?, ?) ON CONFLICT(path) DO UPDATE SET "
+                           "count=count+1, reason=excluded.reason, updated=excluded.updated",
+                           (self._key(segment), str(reason)[:2000], _now()))
+
+    def failure_counts(self):
+        """{absolute path of a job output: how often its job failed}."""
+        with closing(self._connect()) as db:
+            rows = db.execute("SELECT path, count FROM failures").fetchall()
+        return {str(self._file(p)): int(c) for p, c in rows}
 
     def dataset(self, path, kind, sweep=None, n_inputs=0):
         with closing(self._connect()) as db, db:
@@ -128,7 +155,10 @@ class Catalog:
         """Realizations as a DataFrame; `where` = {dotted scene key: value} (numbers match to 1e-9)."""
         query, args = "SELECT * FROM realizations WHERE 1=1", []
         for col, val in (("model", model), ("sweep", sweep), ("status", status)):
-            if val is not None:
+            if isinstance(val, (list, tuple)):
+                query += f" AND {col} IN ({', '.join('?' * len(val))})"
+                args.extend(val)
+            elif val is not None:
                 query += f" AND {col}=?"
                 args.append(val)
         with closing(self._connect()) as db:

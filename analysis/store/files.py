@@ -23,9 +23,9 @@ def atomic(path, write):
             tmp.unlink()
 
 
-def write_atomic(ds, path):
-    """An xarray Dataset as netCDF4."""
-    atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4"))
+def write_atomic(ds, path, encoding=None):
+    """An xarray Dataset as netCDF4 (`encoding`: per-variable storage, e.g. compression)."""
+    atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding))
 
 
 def copy_atomic(src, dst):

@@ -1,20 +1,32 @@
 """The realization file: one realization as a self-describing netCDF4 dataset.
 
-Dimensions: `tap` (0 = the initial state), `y` (profile bin centres, in d),
-`n_contacts`, `particle`, `xyz`, and `snapshot` (taps whose positions were
-asked for).  Every scene parameter is an attribute named by its dotted key
-(`tap.gamma`), the full resolved scene is the attribute `scene` (YAML), and the
-code and library versions are recorded.
+Dimensions: `tap` (0 = the initial state), `profile_tap` (the taps whose
+profiles and contact distributions were kept, on the schedule the scene's
+`observe.profiles` states), `y` (profile bin centres, in d), `n_contacts`,
+`particle`, `xyz`, and `snapshot` (taps whose positions were asked for).
+Per-tap scalars are stored at every tap; profiles only on the schedule, as
+float32 (7 significant digits, far below their statistical error of about
+1e-2 per bin); everything is chunked and compressed (zlib, shuffle).  Every
+scene parameter is an attribute named by its dotted key (`tap.gamma`), the
+full resolved scene is the attribute `scene` (YAML), and the code and library
+versions are recorded.
 
-The file is its own checkpoint: variables named `checkpoint__<name>` hold what
-the model needs to continue (for MC the positions, for DEM also velocities and
-contact history), so `--resume` continues from it bit for bit.  Files are
-written atomically (analysis.store.files), so a killed job never leaves a
-file that looks complete; `status` says "complete" only when all requested
-taps are in.
+A *part* is the same format over a contiguous range of taps
+(`first_tap`..`taps_done`) that ends with the model state after its last tap:
+a run saves its progress as parts (constant work per save, whatever the taps
+done), a chained workflow segment is a part, and `combine` concatenates parts
+into the realization file, bit for bit equal to one uninterrupted run.  The
+state lives in variables named `checkpoint__<name>` (for MC the positions, for
+DEM also velocities and contact history), so a file or part can be continued.
+Files are written atomically (analysis.store.files), so a killed job never
+leaves a file that looks complete; `status` is "complete" only when all
+requested taps are in ("partial" before, "failed" with a `reason` after a
+failed run).  Files of an older format are refused with a message that says
+how to regenerate them.
 """
 import functools
 import platform
+import re
 import subprocess
 from pathlib import Path
 
@@ -23,9 +35,13 @@ import xarray as xr
 import yaml
 
 import analysis
+from analysis.store.files import write_atomic
 from simcore.observables import MAX_CONTACTS
 
 CHECKPOINT_PREFIX = "checkpoint__"
+FORMAT_VERSION = 2
+COMPRESSION = {"zlib": True, "complevel": 4, "shuffle": True}
+TAP_CHUNK = 4096            # taps per chunk of a per-tap variable
 
 OBSERVABLES = {
     # name: (units, long_name)
@@ -42,6 +58,39 @@ PROFILES = {
     "nu_profile": ("1", "solids fraction in the bin (exact slab volumes)"),
     "n_bar": ("1", "fraction of all sphere centres in the bin"),
 }
+DISTRIBUTIONS = {"coordination_distribution": ("1", "distribution of sphere-sphere contacts of bulk spheres")}
+SCHEDULED = tuple(PROFILES) + tuple(DISTRIBUTIONS)   # kept at the profile taps only, as float32
+
+
+class RealizationFormatError(ValueError):
+    """A file that is not a realization of this format; the message says how to regenerate it."""
+
+
+def _log_grid(per_decade, top=10**12):
+    """10^(j / per_decade) to two significant digits, j = 0, 1, ..., up to `top`."""
+    grid, j = set(), 0
+    while per_decade > 0 and 10.0 ** (j / per_decade) <= top:
+        grid.add(int(float(f"{10.0 ** (j / per_decade):.2g}")))
+        j += 1
+    return grid
+
+
+def profile_schedule(scene):
+    """A test tap -> bool: is tap k's profile kept?  Every tap up to `every_tap_until`,
+    then `per_decade` taps per decade (10^(j / per_decade) rounded to two significant
+    digits), plus the listed `taps`.  It depends on k alone, so a run continued or
+    split into segments keeps the same profiles as one long run."""
+    sch = scene["observe"]["profiles"]
+    until = int(sch["every_tap_until"])
+    extra = set(sch["taps"]) | _log_grid(int(sch["per_decade"]))
+    return lambda k: k <= until or k in extra
+
+
+def scheduled_profile_taps(scene, last_tap):
+    """The profile taps 0..last_tap of a scene's schedule."""
+    sch = scene["observe"]["profiles"]
+    extra = set(sch["taps"]) | _log_grid(int(sch["per_decade"]), top=last_tap)
+    return sorted(set(range(min(int(sch["every_tap_until"]), last_tap) + 1)) | {k for k in extra if k <= last_tap})
 
 
 @functools.lru_cache(maxsize=1)   # one git call per process, not one per file written
@@ -90,22 +139,27 @@ def _attr_value(v):
 
 
 def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpoint, diagnostics,
-                  taps_requested, cost=None):
-    """Assemble the realization dataset.
+                  taps_requested, cost=None, first_tap=0, reason=None):
+    """Assemble a realization dataset (or a part) over taps first_tap .. first_tap + len(records) - 1.
 
-    records: one dict per tap 0..n of observables, diagnostics and wall_time.
-    snapshots: {tap: positions in d}.  checkpoint: {name: array}."""
-    taps = np.arange(len(records))
+    records: one dict per tap of observables, diagnostics and wall_time; the
+    profile variables (SCHEDULED) only in the records of profile taps.
+    snapshots: {tap: positions in d}.  checkpoint: {name: array}: the state after
+    the last tap.  reason: why the run failed (status "failed")."""
+    taps = np.arange(first_tap, first_tap + len(records))
     data = {}
     for name, (units, long_name) in {**OBSERVABLES, **diagnostics}.items():
         values = np.array([r[name] for r in records])
         data[name] = xr.Variable("tap", values, {"units": units, "long_name": long_name})
+    kept = [r for r in records if "nu_profile" in r]
+    profile_taps = np.array([t for t, r in zip(taps, records) if "nu_profile" in r], dtype=np.int64)
+    n_bins = len(y_centres)
     for name, (units, long_name) in PROFILES.items():
-        data[name] = xr.Variable(("tap", "y"), np.array([r[name] for r in records]),
-                                 {"units": units, "long_name": long_name})
-    data["coordination_distribution"] = xr.Variable(
-        ("tap", "n_contacts"), np.array([r["coordination_distribution"] for r in records]),
-        {"units": "1", "long_name": "distribution of sphere-sphere contacts of bulk spheres"})
+        values = np.array([r[name] for r in kept], dtype=np.float32).reshape(len(kept), n_bins)
+        data[name] = xr.Variable(("profile_tap", "y"), values, {"units": units, "long_name": long_name})
+    for name, (units, long_name) in DISTRIBUTIONS.items():
+        values = np.array([r[name] for r in kept], dtype=np.float32).reshape(len(kept), MAX_CONTACTS)
+        data[name] = xr.Variable(("profile_tap", "n_contacts"), values, {"units": units, "long_name": long_name})
     if any("series_time" in r for r in records):
         length = max(len(r.get("series_time", ())) for r in records)
 
@@ -120,7 +174,7 @@ def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpo
         data["series_nu"] = xr.Variable(("tap", "sample"), padded("series_nu"),
                                         {"units": "1", "long_name": "bulk solids fraction during the tap (NaN: padding)"})
     data["position"] = xr.Variable(("particle", "xyz"), np.asarray(positions, dtype=np.float64),
-                                   {"units": "d", "long_name": "final sphere centres (y above the floor)"})
+                                   {"units": "d", "long_name": "sphere centres after the last tap (y above the floor)"})
     snap_taps = sorted(snapshots)
     if snap_taps:
         data["snapshot_position"] = xr.Variable(
@@ -132,18 +186,23 @@ def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpo
         data[CHECKPOINT_PREFIX + name] = xr.Variable(dims, arr, {"long_name": f"checkpoint state: {name}"})
     coords = {
         "tap": ("tap", taps, {"long_name": "tap number (0 = initial state)"}),
+        "profile_tap": ("profile_tap", profile_taps, {"long_name": "taps whose profiles are kept (observe.profiles)"}),
         "y": ("y", np.asarray(y_centres), {"units": "d", "long_name": "height of the bin centre above the floor"}),
         "n_contacts": ("n_contacts", np.arange(MAX_CONTACTS), {"long_name": "contacts per sphere (last bin: or more)"}),
         "xyz": ("xyz", np.array(["x", "y", "z"])),
     }
     if snap_taps:
         coords["snapshot"] = ("snapshot", np.array(snap_taps), {"long_name": "tap of the snapshot"})
+    last = int(first_tap + len(records) - 1)
+    status = "failed" if reason else ("complete" if last >= taps_requested else "partial")
     attrs = {"title": f"taprelax {scene['model'].upper()} tapping realization",
              "model": scene["model"], "seed": int(seed), "n_particles": int(scene["n_particles"]),
-             "taps_done": int(len(records) - 1), "taps_requested": int(taps_requested),
-             "status": "complete" if len(records) - 1 >= taps_requested else "partial",
+             "first_tap": int(first_tap), "taps_done": last, "taps_requested": int(taps_requested),
+             "status": status, "format_version": FORMAT_VERSION,
              "code_version": code_version(), "scene": yaml.safe_dump(scene, sort_keys=True),
              "Conventions": "CF-1.10"}
+    if reason:
+        attrs["reason"] = str(reason)
     for key, value in flat_scene(scene).items():
         if key in ("model", "n_particles", "seed", "taps"):
             continue
@@ -154,6 +213,106 @@ def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpo
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
+def cost_of(ds):
+    """The cost attributes of a realization dataset, from its per-tap variables."""
+    cost = {"wall_time_total": float(ds["wall_time"].values.sum())}
+    for name in ("mc_steps", "dem_steps"):
+        if name in ds:
+            cost[name.replace("_steps", "_steps_total")] = int(ds[name].values.sum())
+    return cost
+
+
+def encoding(ds):
+    """Chunked, compressed storage: per-tap variables in chunks of TAP_CHUNK taps."""
+    enc = {}
+    for name, var in {**ds.data_vars, **ds.coords}.items():
+        if var.dtype.kind not in "fiub" or var.ndim == 0 or var.size == 0:
+            continue
+        chunks = tuple(min(n, TAP_CHUNK) if dim in ("tap", "profile_tap") else n for dim, n in zip(var.dims, var.shape))
+        enc[name] = {**COMPRESSION, "chunksizes": chunks}
+    return enc
+
+
+def write_realization(ds, path):
+    """Write a realization file or part, compressed, atomically (analysis.store.files)."""
+    write_atomic(ds, path, encoding=encoding(ds))
+
+
+def open_realization(path):
+    """The realization file (or part) at `path`, loaded; refuses other files and older formats."""
+    path = Path(path)
+    try:
+        with xr.open_dataset(path, engine="netcdf4") as ds:
+            ds = ds.load()
+    except FileNotFoundError:
+        raise
+    except (OSError, ValueError) as exc:
+        raise RealizationFormatError(f"{path} is not a readable netCDF file ({exc})") from None
+    check_format(ds, path)
+    return ds
+
+
+def check_format(ds, path):
+    if "scene" not in ds.attrs or "taps_done" not in ds.attrs:
+        raise RealizationFormatError(f"{path} is not a taprelax realization file (no scene attribute)")
+    version = int(ds.attrs.get("format_version", 1))
+    if version != FORMAT_VERSION:
+        raise RealizationFormatError(
+            f"{path} has realization format {version}, this taprelax reads format {FORMAT_VERSION} "
+            "(profiles on a schedule, compressed): regenerate it (delete the file and rerun the "
+            "workflow, or run `taprelax simulate` again for it)")
+
+
+def combine(parts):
+    """One realization dataset from contiguous parts (datasets, in tap order): per-tap,
+    per-profile-tap and snapshot variables concatenated, the state and final positions
+    of the last part; bit for bit the dataset one uninterrupted run would have written."""
+    if not parts:
+        raise ValueError("no parts to combine")
+    for a, b in zip(parts, parts[1:]):
+        if int(b.attrs["first_tap"]) != int(a.attrs["taps_done"]) + 1:
+            raise ValueError(f"parts are not contiguous: taps {a.attrs['first_tap']}..{a.attrs['taps_done']} "
+                             f"then {b.attrs['first_tap']}..{b.attrs['taps_done']}")
+        if _without_taps(a.attrs["scene"]) != _without_taps(b.attrs["scene"]) or a.attrs["seed"] != b.attrs["seed"]:
+            raise ValueError("parts of different realizations (scene or seed differ)")
+    last = parts[-1]
+    pieces = [last[[v for v in last.data_vars if not last[v].dims or last[v].dims[0] not in ALONG]]]
+    samples = max(p.sizes.get("sample", 0) for p in parts)
+    for dim in ALONG:
+        names = sorted({v for p in parts for v in p.data_vars if p[v].dims and p[v].dims[0] == dim})
+        having = [_pad_samples(p[names], samples) for p in parts if names and all(v in p for v in names)]
+        if having:
+            pieces.append(xr.concat(having, dim=dim, data_vars="all", coords="minimal", compat="override",
+                                    join="exact", combine_attrs="override"))
+    out = xr.merge(pieces, combine_attrs="override", join="exact")
+    out.attrs = dict(last.attrs)
+    out.attrs["first_tap"] = int(parts[0].attrs["first_tap"])
+    out.attrs.pop("reason", None)
+    reasons = [p.attrs["reason"] for p in parts if p.attrs.get("status") == "failed"]
+    if reasons:
+        out.attrs.update(status="failed", reason=reasons[0])
+    else:
+        out.attrs["status"] = "complete" if out.attrs["taps_done"] >= out.attrs["taps_requested"] else "partial"
+    out.attrs.update({f"cost.{k}": v for k, v in cost_of(out).items()})
+    return out
+
+
+ALONG = ("tap", "profile_tap", "snapshot")     # the dimensions parts are concatenated along
+
+
+def _without_taps(scene_yaml):
+    """The scene of a part (YAML, sorted keys) without its top-level tap count: parts of one
+    realization end at different taps.  Text, not parsed: PyYAML would cost 0.1 s a part."""
+    return re.sub(r"(?m)^taps: .*\n", "", scene_yaml)
+
+
+def _pad_samples(ds, length):
+    if "sample" not in ds.dims:
+        return ds
+    extra = length - ds.sizes["sample"]
+    return ds.pad(sample=(0, extra), constant_values=np.nan) if extra else ds
+
+
 def final_positions(path):
     """The final sphere centres (N, 3), in d, of a realization file.
     Raises FileNotFoundError, or KeyError when the file holds no positions."""
@@ -161,23 +320,7 @@ def final_positions(path):
         return np.array(ds["position"].values, dtype=np.float64)
 
 
-def read_for_resume(path):
-    """(scene, seed, records, snapshots, checkpoint) from a realization file."""
-    with xr.open_dataset(path, engine="netcdf4") as ds:
-        ds = ds.load()
-    scene = yaml.safe_load(ds.attrs["scene"])
-    seed = int(ds.attrs["seed"])
-    per_tap = [v for v in ds.data_vars if ds[v].dims and ds[v].dims[0] == "tap"]
-    records = []
-    for t in range(ds.sizes["tap"]):
-        rec = {v: ds[v].values[t] if ds[v].ndim > 1 else ds[v].values[t].item() for v in per_tap}
-        for name in ("series_time", "series_nu"):
-            if name in rec:
-                rec[name] = rec[name][~np.isnan(ds["series_time"].values[t])]
-        records.append(rec)
-    snapshots = {}
-    if "snapshot_position" in ds:
-        for k, t in enumerate(ds["snapshot"].values):
-            snapshots[int(t)] = ds["snapshot_position"].values[k]
+def state_of(ds):
+    """The checkpoint {name: array} of a realization dataset: the state after its last tap."""
     checkpoint = {v[len(CHECKPOINT_PREFIX):]: ds[v].values for v in ds.data_vars if v.startswith(CHECKPOINT_PREFIX)}
-    return scene, seed, records, snapshots, checkpoint
+    return checkpoint

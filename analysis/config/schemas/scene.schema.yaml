@@ -42,6 +42,18 @@ properties:
       contact_cutoff: {type: number, minimum: 1, default: 1.05, description: "contact distance, in d"}
       snapshots: {type: array, items: {type: integer, minimum: 0}, default: [],
                   description: "taps whose positions are stored (the final positions always are)"}
+      profiles:
+        type: object
+        additionalProperties: false
+        default: {}
+        description: >
+          taps whose profiles nu(y), n_bar(y) and contact distributions are kept (per-tap
+          scalars are kept at every tap): every tap up to every_tap_until, then per_decade
+          taps per decade (10^(j/per_decade) to two significant digits), plus the listed taps
+        properties:
+          every_tap_until: {type: integer, minimum: 0, default: 100}
+          per_decade: {type: integer, minimum: 0, maximum: 100, default: 10}
+          taps: {type: array, items: {type: integer, minimum: 0}, default: []}
   # --- MC ---
   tap:
     type: object
