@@ -6,6 +6,7 @@ sweeps:
       tap.gamma: [0.2, 0.4]
     seeds: 2
     taps: 2
+    segment: {taps: 1}          # chained: taps 0-1 and 2 run as two jobs per realization
     analyses: [nu_vs_tap, fits, profiles, coordination, voronoi]
     options:
       voronoi: {floor_margin: 1.0, surface_margin: 1.0}   # a 5 d bed has no room for 2 d margins

@@ -43,4 +43,5 @@ def test_shipped_config_builds_its_job_graph(name, tmp_path):
     finally:
         os.chdir(cwd)
     simulated = stats.get("simulate_mc", 0) + stats.get("simulate_dem", 0)
-    assert simulated == int(table["jobs"].sum()), (stats, table)
+    assert simulated == int(table["jobs"].sum()), (stats, table)          # one job per segment
+    assert stats.get("realization", 0) == int(table["realizations"].sum()), (stats, table)

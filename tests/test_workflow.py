@@ -62,7 +62,9 @@ def realizations(workdir, sweep="smoke"):
 
 def test_full_run_then_nothing_to_do(workdir):
     plan = planned(workdir)
-    assert plan["simulate_mc"] == 4 + 2 and plan["simulate_dem"] == 8 and plan["compare"] == 1
+    # smoke is chained (two segments per realization), smoke_dilation and smoke_dem are not
+    assert plan["simulate_mc"] == 4 * 2 + 2 and plan["simulate_dem"] == 8 and plan["compare"] == 1
+    assert plan["realization"] == 4 + 2 + 8
     snakemake(workdir)
     assert len(realizations(workdir)) == 4 and len(realizations(workdir, "smoke_dem")) == 8
     for name in ["results/datasets/smoke/ensemble.nc", "results/catalog.csv", "results/report.md"]:
@@ -80,10 +82,20 @@ def test_full_run_then_nothing_to_do(workdir):
     assert (workdir / "results/figures/compare_lift_vs_dilation.png").exists()
     with xr.open_dataset(workdir / "results/datasets/smoke_dem_portrait.nc") as ds:
         assert set(ds["improvement"].dims) == {"Gamma", "frequency"}
-    assert len(list((workdir / "results" / "logs" / "simulate").rglob("*.log"))) == 4 + 2 + 8
+    assert len(list((workdir / "results" / "logs" / "simulate").rglob("*.log"))) == 4 * 2 + 2 + 8
     with xr.open_dataset(workdir / "results/datasets/smoke/ensemble.nc") as ds:
         assert ds["nu"].dims == ("gamma", "seed", "tap") and ds["nu_mean"].dims == ("gamma", "tap")
     assert planned(workdir) == {}
+
+
+def test_a_chained_realization_equals_one_uninterrupted_run(workdir, tmp_path):
+    segments = sorted(p.name for p in (workdir / "results/segments/smoke/gamma~0.4/seed~1").glob("*.nc"))
+    assert segments == ["taps~0-1.nc", "taps~2-2.nc"]
+    from analysis.cli import main
+    fresh = tmp_path / "fresh.nc"
+    assert main(["simulate", str(workdir / "config/scenes/mc_tiny.yaml"), "--set", "tap.gamma=0.4",
+                 "--seed", "1", "--taps", "2", "--out", str(fresh)]) == 0
+    assert_same_realization(workdir / "results/realizations/smoke/gamma~0.4/seed~1.nc", fresh)
 
 
 def test_catalog_lists_what_was_run(workdir):
@@ -101,13 +113,13 @@ def test_catalog_lists_what_was_run(workdir):
 def test_changing_one_value_reruns_only_its_realizations(workdir):
     write_sweep(workdir, sweep={"tap.gamma": [0.2, 0.3]})
     plan = planned(workdir)
-    assert plan["simulate_mc"] == 2 and plan["aggregate"] == 1
+    assert plan["simulate_mc"] == 2 * 2 and plan["aggregate"] == 1     # two segments for each new realization
     snakemake(workdir)
 
 
 def test_adding_a_seed_runs_one_realization_per_point(workdir):
     write_sweep(workdir, sweep={"tap.gamma": [0.2, 0.3]}, seeds=3)
-    assert planned(workdir)["simulate_mc"] == 2
+    assert planned(workdir)["simulate_mc"] == 2 * 2
     snakemake(workdir)
 
 
@@ -116,7 +128,7 @@ def test_raising_taps_continues_from_checkpoints_bit_for_bit(workdir, tmp_path):
     with xr.open_dataset(target) as ds:
         old_wall = ds["wall_time"].values.copy()
     write_sweep(workdir, sweep={"tap.gamma": [0.2, 0.3]}, seeds=3, taps=3)
-    assert planned(workdir)["simulate_mc"] == 6
+    assert planned(workdir)["simulate_mc"] == 6        # one more segment per realization, nothing rerun
     snakemake(workdir)
     with xr.open_dataset(target) as ds:
         assert ds.sizes["tap"] == 4
@@ -134,8 +146,10 @@ def victim_out(proc):
     return argv[argv.index("--out") + 1]
 
 
-def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir):
-    write_sweep(workdir, sweep={"tap.gamma": [0.2, 0.3]}, seeds=3, taps=40)
+def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir, tmp_path):
+    """SIGKILL in the middle of a segment: the rerun continues from the last finished
+    segment and the realization equals one uninterrupted run."""
+    write_sweep(workdir, sweep={"tap.gamma": [0.2, 0.3]}, seeds=3, taps=40, segment={"taps": 20})
     cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir),
            "--configfile", str(workdir / "sweep.yaml"), "--cores", "1"]
     run = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -144,7 +158,7 @@ def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir):
     while victim is None and time.time() < deadline:
         for p in psutil.process_iter(["cmdline"]):
             argv = p.info["cmdline"] or []
-            if "simulate" in argv and "--out" in argv and "40" in argv and str(workdir) not in argv[0]:
+            if "simulate" in argv and "--out" in argv and "taps~21-40.nc" in " ".join(argv):
                 victim = p
                 break
         time.sleep(0.2)
@@ -160,7 +174,10 @@ def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir):
             assert ds.attrs["status"] == "complete" and ds.attrs["taps_done"] == row["taps_done"]
     killed = workdir / out
     assert not killed.exists()                  # the killed job left no file
-    assert killed.relative_to(workdir).as_posix() not in set(
+    assert (killed.parent / "taps~0-20.nc").exists()          # the segment before it is kept
+    final = workdir / "results/realizations" / killed.parent.relative_to(workdir / "results/segments")
+    final = final.with_suffix(".nc")
+    assert final.relative_to(workdir).as_posix() not in set(
         Path(p).relative_to(workdir).as_posix() for p in cat.realizations(status="complete")["path"])
     snakemake(workdir)
     assert planned(workdir) == {}
@@ -171,7 +188,35 @@ def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir):
     for f in realizations(workdir):
         with xr.open_dataset(f) as ds:
             assert ds.attrs["status"] == "complete"
+    with xr.open_dataset(final) as ds:
+        gamma, seed = ds.attrs["tap.gamma"], ds.attrs["seed"]
+    from analysis.cli import main
+    fresh = tmp_path / "fresh.nc"
+    assert main(["simulate", str(workdir / "config/scenes/mc_tiny.yaml"), "--set", f"tap.gamma={gamma}",
+                 "--seed", str(seed), "--taps", "40", "--out", str(fresh)]) == 0
+    assert_same_realization(final, fresh)
 
+
+def test_a_failed_realization_does_not_stop_the_sweep_and_is_retried(tmp_path):
+    """One point's pours cannot settle (pour.max_time too short): the others finish, the
+    ensemble, the report and the catalog name the failed ones, and the next run retries them."""
+    shutil.copytree(ROOT / "config" / "scenes", tmp_path / "config" / "scenes")
+    sweep = {"sweeps": {"pours": {
+        "scene": "config/scenes/dem_small.yaml", "set": {"n_particles": 72, "box": {"lx": 4.0, "lz": 4.0}},
+        "sweep": {"pour.max_time": [0.05, 8.0]}, "seeds": 2, "taps": 0, "analyses": ["nu_vs_tap"]}}}
+    (tmp_path / "sweep.yaml").write_text(yaml.safe_dump(sweep))
+    snakemake(tmp_path)
+    with xr.open_dataset(tmp_path / "results/datasets/pours/ensemble.nc") as ds:
+        assert ds.attrs["n_missing"] == 2 and ds["max_time"].values.tolist() == [8.0]
+        assert "did not come to rest" in ds.attrs["missing_realizations"]
+    report = (tmp_path / "results/report.md").read_text()
+    assert "2 realization(s) did not finish" in report and "max_time~0.05" in report
+    cat = Catalog(tmp_path / "results" / "catalog.sqlite")
+    failed = cat.realizations(status="failed")
+    assert len(failed) == 2 and all("did not come to rest" in r for r in failed["reason"])
+    assert len(cat.realizations(status="complete")) == 2
+    again = planned(tmp_path)
+    assert again["simulate_dem"] == 2 and again["realization"] == 2     # exactly the failed ones
 
 @pytest.mark.parametrize("change,needle", [
     ({"sweep": {"tap.gamma": [-1.0]}}, "tap.gamma"),

@@ -10,12 +10,14 @@ import xarray as xr
 from analysis.present.kinds import KINDS
 
 
-def write_report(sweeps, out, outputs, catalog=None, files=None, comparisons=None):
+def write_report(sweeps, out, outputs, catalog=None, files=None, comparisons=None, ensembles=None):
     """The report's text, to be written to `out`.
 
     outputs: {sweep: {kind: (figure path, dataset path)}}; comparisons: {name: (figure
     path, dataset path)}; files: {sweep: [realization paths]} of the current
-    configuration (the catalog may also hold realizations of points since removed from it)."""
+    configuration (the catalog may also hold realizations of points since removed from it);
+    ensembles: {sweep: ensemble cube path}, whose attributes name the realizations that
+    did not finish."""
     here = os.path.dirname(os.path.abspath(out))
 
     def link(path):
@@ -35,6 +37,12 @@ def write_report(sweeps, out, outputs, catalog=None, files=None, comparisons=Non
                 lines += [f"Cost: {len(df)} realizations, {df['taps_done'].sum()} taps, "
                           f"{df['wall_time'].sum() / 3600:.3g} core-hours of wall time "
                           f"(median {df['wall_time'].median():.3g} s per realization).", ""]
+        if ensembles and name in ensembles and Path(ensembles[name]).exists():
+            with xr.open_dataset(ensembles[name]) as ens:
+                n_missing, missing = int(ens.attrs.get("n_missing", 0)), ens.attrs.get("missing_realizations", "")
+            if n_missing:
+                lines += [f"**{n_missing} realization(s) did not finish and are left out** of every number "
+                          "below (a rerun retries them):", ""] + [f"- `{m}`" for m in missing.splitlines()] + [""]
         for kind in info["analyses"]:
             fig, data = outputs[name][kind]
             lines += [f"### {kind}", "", f"![{name} {kind}]({link(fig)})", "", f"Dataset: `{link(data)}`", ""]

@@ -41,6 +41,7 @@ rule analysis:
 
 rule report:
     input:
+        ensemble_files(),
         figure_targets(),
         [fig for fig, _ in comparison_outputs().values()],
     output:
@@ -53,6 +54,7 @@ rule report:
         sweeps=lambda wc: {n: {"analyses": s.analyses, "swept": s.swept, "model": s.model} for n, s in SWEEPS.items()},
         files=lambda wc: {n: realization_files(n) for n in SWEEPS},
         outputs=lambda wc: {n: analysis_outputs(n) for n in SWEEPS},
+        ensembles=lambda wc: {n: ENSEMBLE.format(sweep=n) for n in SWEEPS},
         comparisons=lambda wc: comparison_outputs(),
         catalog=CATALOG,
     script:

@@ -1,16 +1,19 @@
 import os
 import shlex
+import sys
+from pathlib import Path
 
 from snakemake.exceptions import WorkflowError
 
-from analysis.run.cost import slurm_runtime_minutes
+from analysis.store.catalog import Catalog
+from analysis.run.cost import seconds_per_tap, slurm_runtime_minutes
 from analysis.present.kinds import KINDS as ANALYSES
 from analysis.config.scene import SceneError
 from analysis.config.sweep import load_sweeps
 
 try:
     # every realization's scene is validated here, before any job runs
-    SWEEPS = load_sweeps(config) if "sweeps" in config else {}
+    SWEEPS = load_sweeps(config, seconds_per_tap) if "sweeps" in config else {}
 except SceneError as exc:
     raise WorkflowError(str(exc))
 
@@ -18,7 +21,7 @@ CATALOG = config.get("catalog", "results/catalog.sqlite")
 
 # Every path the workflow writes, stated once; the rules and the helpers below use these.
 REALIZATION = "results/realizations/{sweep}/{point}.nc"
-CHECKPOINT = "results/checkpoints/{sweep}/{point}.nc"
+SEGMENT = "results/segments/{sweep}/{point}/taps~{first}-{last}.nc"
 ENSEMBLE = "results/datasets/{sweep}/ensemble.nc"
 FIGURE = "results/figures/{sweep}_{kind}.png"
 DATASET = "results/datasets/{sweep}_{kind}.nc"
@@ -28,6 +31,12 @@ REPORT = "results/report.md"
 CATALOG_CSV = "results/catalog.csv"
 WORKPRECISION_SUMMARY = "results/workprecision/summary.yaml"
 LOGS = "results/logs"
+# jobs run the installation that runs this workflow, never whatever `taprelax` is first on PATH
+TAPRELAX = f"{shlex.quote(sys.executable)} -m analysis.cli"
+# how often each job output has failed: a failed realization is written as a file with
+# status "failed" (so the rest of the sweep goes on); a new failure count is a changed
+# parameter of its job, which makes the next run retry exactly the jobs that failed
+FAILURES = Catalog(CATALOG).failure_counts() if Path(CATALOG).exists() else {}
 COMPARISONS = config.get("comparisons", {})
 for _name, _cmp in COMPARISONS.items():
     for _s in _cmp["sweeps"]:
@@ -35,14 +44,44 @@ for _name, _cmp in COMPARISONS.items():
             raise WorkflowError(f"comparisons.{_name}: sweep '{_s}' does not exist or does not ask for nu_vs_tap")
 
 
-def sweeps_of(model):
-    names = [n for n, s in SWEEPS.items() if s.model == model]
+def sweeps_of(model=None):
+    """A wildcard pattern matching the names of the sweeps of a model (of all sweeps)."""
+    names = [n for n, s in SWEEPS.items() if model in (None, s.model)]
     return "|".join(names) if names else "(?!x)x"  # a pattern that matches nothing
 
 
 def log(*parts):
     """The log of a job: results/logs/<parts...>.log."""
     return "/".join((LOGS,) + parts) + ".log"
+
+
+def segment_file(sweep, point, first, last):
+    return SEGMENT.format(sweep=sweep, point=point, first=first, last=last)
+
+
+def segment_files(sweep, point):
+    """The chain of jobs (segments) of one realization, in tap order."""
+    return [segment_file(sweep, point, a, b) for a, b in SWEEPS[sweep].segments[point]]
+
+
+def previous_segment(wc):
+    segs = SWEEPS[wc.sweep].segments[wc.point]
+    k = segs.index((int(wc.first), int(wc.last)))
+    return [segment_file(wc.sweep, wc.point, *segs[k - 1])] if k else []
+
+
+def superseded_segments(wc):
+    """Older segment files of the same first tap and fewer taps (taps was raised since):
+    the job continues from the longest and removes them."""
+    folder = Path(segment_file(wc.sweep, wc.point, wc.first, wc.last)).parent
+    if not folder.is_dir():
+        return []
+    older = []
+    for f in folder.glob(f"taps~{wc.first}-*.nc"):
+        last = f.name[len(f"taps~{wc.first}-"):-3]
+        if last.isdigit() and int(last) < int(wc.last):
+            older.append(str(f))
+    return sorted(older)
 
 
 def realization_files(sweep):
@@ -82,19 +121,30 @@ def all_targets():
     )
 
 
-def simulate_params(wc):
+def simulate_args(wc):
+    """The command-line arguments of a segment's job, every value quoted for the shell.
+    A function of the wildcards alone (not of input or output): Snakemake then records it
+    and reruns the job when it changes (a changed `set`, a new failure count)."""
     sw = SWEEPS[wc.sweep]
-    return {
-        "sets": " ".join(f"--set {shlex.quote(s)}" for s in sw.sets[wc.point]),
-        "seed": sw.seeds[wc.point],
-        "taps": sw.taps,
-        "swept": ",".join(sw.keys.values()),
-    }
+    q = shlex.quote
+    args = [f"--set {q(s)}" for s in sw.sets[wc.point]]
+    args += [f"--seed {int(sw.seeds[wc.point])}", f"--taps {int(wc.last)}", f"--first-tap {int(wc.first)}"]
+    args += [f"--start-from {q(f)}" for f in previous_segment(wc)]
+    args += [f"--supersede {q(f)}" for f in superseded_segments(wc)]
+    args += [f"--realization {q(REALIZATION.format(sweep=wc.sweep, point=wc.point))}",
+             f"--realization-taps {int(sw.taps)}", f"--catalog {q(CATALOG)}", f"--sweep {q(wc.sweep)}",
+             f"--swept {q(','.join(sw.keys.values()))}", "--record-failure"]
+    return " ".join(args)
+
+
+def failures_of(wc):
+    """How often this segment's job has failed (a parameter of the job: a new failure reruns it)."""
+    return FAILURES.get(str(Path(segment_file(wc.sweep, wc.point, wc.first, wc.last)).resolve()), 0)
 
 
 def runtime_minutes(wc):
     sw = SWEEPS[wc.sweep]
-    return slurm_runtime_minutes(sw.scenes[wc.point], sw.taps)
+    return slurm_runtime_minutes(sw.scenes[wc.point], int(wc.first), int(wc.last))
 
 
 def workprecision_scenes():

@@ -16,4 +16,4 @@ rule register:
     params:
         catalog=CATALOG,
     shell:
-        "taprelax catalog --db {params.catalog} --sync --format csv > {output} 2> {log}"
+        "{TAPRELAX} catalog --db {params.catalog:q} --sync --format csv > {output:q} 2> {log:q}"

@@ -1,35 +1,61 @@
-# One job per realization.  The realization file is also kept in
-# results/checkpoints/ (not a declared output, so Snakemake never deletes it):
-# when a rerun asks for more taps, the job continues from that copy instead of
-# starting over, bit for bit equal to a run from scratch.
+# A realization runs as a chain of jobs, one per segment (config `segment`; one
+# segment when it is absent): each writes the taps first..last of its segment
+# and the state after them to results/segments/, continuing from the segment
+# before.  Segment files are outputs of finished jobs, so Snakemake never deletes
+# them when a later segment fails; a rerun continues from the last finished one,
+# and a killed job from the progress it saved (its .parts folder).  Raising
+# `taps` adds segments (or lengthens the last, continuing from its old file).
+# `realization` combines the segments into results/realizations/, bit for bit
+# one uninterrupted run.  A run that fails is written with status "failed" and
+# its reason, so the rest of the sweep goes on; the next run retries it.
 
 
 rule simulate_mc:
     input:
         scene=lambda wc: SWEEPS[wc.sweep].scene_path,
+        previous=previous_segment,
     output:
-        REALIZATION,
+        SEGMENT,
     log:
-        log("simulate", "{sweep}", "{point}"),
+        log("simulate", "{sweep}", "{point}", "taps~{first}-{last}"),
     conda:
         "../envs/taprelax.yaml"
     wildcard_constraints:
         sweep=sweeps_of("mc"),
         point=".+",
+        first=r"\d+",
+        last=r"\d+",
     params:
-        sim=simulate_params,
-        checkpoint=CHECKPOINT,
-        catalog=CATALOG,
+        args=simulate_args,
+        attempt=failures_of,
     resources:
         runtime=runtime_minutes,
     shell:
-        "taprelax simulate {input.scene} {params.sim[sets]} --seed {params.sim[seed]} "
-        "--taps {params.sim[taps]} --out {output} --checkpoint {params.checkpoint} "
-        "--catalog {params.catalog} --sweep {wildcards.sweep} --swept '{params.sim[swept]}' "
-        "> {log} 2>&1"
+        "{TAPRELAX} simulate {input.scene:q} {params.args} --out {output:q} > {log:q} 2>&1"
 
 
 use rule simulate_mc as simulate_dem with:
     wildcard_constraints:
         sweep=sweeps_of("dem"),
         point=".+",
+        first=r"\d+",
+        last=r"\d+",
+
+
+rule realization:
+    input:
+        lambda wc: segment_files(wc.sweep, wc.point),
+    output:
+        REALIZATION,
+    log:
+        log("realization", "{sweep}", "{point}"),
+    localrule: True
+    conda:
+        "../envs/taprelax.yaml"
+    wildcard_constraints:
+        sweep=sweeps_of(),
+        point=".+",
+    params:
+        catalog=CATALOG,
+    shell:
+        "{TAPRELAX} combine {input:q} --out {output:q} --catalog {params.catalog:q} > {log:q} 2>&1"

@@ -11,8 +11,13 @@ from analysis.store.files import write_atomic
 kind, sweep = snakemake.wildcards.kind, snakemake.wildcards.sweep
 with xr.open_dataset(snakemake.input.ensemble) as ens:
     ens = ens.load()
-ds = product(kind, ens, snakemake.params.swept, realization_files=list(snakemake.input.realizations),
-             points=snakemake.params.points, **snakemake.params.options)
+files, points = list(snakemake.input.realizations), snakemake.params.points
+if files:   # the realizations that finished (the ensemble names the others)
+    import pandas as pd
+    from analysis.ensemble import finished
+    files, table, _ = finished(files, pd.DataFrame(points))
+    points = table.to_dict("records")
+ds = product(kind, ens, snakemake.params.swept, realization_files=files, points=points, **snakemake.params.options)
 ds.attrs.update(sweep=sweep, analysis=kind)
 write_atomic(ds, snakemake.output.dataset)
 title = {"mc": "MC", "dem": "DEM"}.get(snakemake.params.model, "") + f" {sweep}"

@@ -54,6 +54,7 @@ properties:
             - {type: integer, minimum: 1, description: "seeds 0 .. seeds-1"}
             - {type: array, items: {type: integer, minimum: 0}, minItems: 1, uniqueItems: true}
         taps: {type: integer, minimum: 0}
+        segment: {$ref: "#/$defs/segment"}
         options:
           type: object
           description: "keyword options per analysis, e.g. {voronoi: {floor_margin: 1.0}, fits: {n_final: 5}}"
@@ -79,3 +80,20 @@ properties:
         sweeps: {type: array, items: {type: string}, minItems: 2, uniqueItems: true}
         title: {type: string}
   catalog: {type: string, default: results/catalog.sqlite}
+  segment: {$ref: "#/$defs/segment"}
+$defs:
+  segment:
+    description: >
+      The most one job of a realization may do: a realization of more taps runs as a
+      chain of jobs (segments), each continuing from the state the one before saved.
+      {taps: K} gives K taps per segment; {hours: H} the taps that fit H hours by the
+      cost estimate (analysis/cost.py), rounded down to 1, 2 or 5 x 10^k so that a
+      small change of the estimate moves no segment boundary.  A sweep's own
+      `segment` overrides the top-level one; without either, one job per realization.
+    type: object
+    additionalProperties: false
+    minProperties: 1
+    maxProperties: 1
+    properties:
+      taps: {type: integer, minimum: 1}
+      hours: {type: number, exclusiveMinimum: 0, maximum: 10000}

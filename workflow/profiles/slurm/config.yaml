@@ -11,6 +11,7 @@ jobs: 200
 latency-wait: 60
 retries: 1
 rerun-incomplete: true
+keep-going: true           # a crashed job (killed, out of memory) does not stop the others
 printshellcmds: true
 default-resources:
   cpus_per_task: 1
