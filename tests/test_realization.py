@@ -215,3 +215,28 @@ def test_a_file_of_the_older_format_is_refused_with_how_to_regenerate(tmp_path, 
     code = main(["simulate", SMALL, *FAST, "--out", str(tmp_path / "old.nc"), "--taps", "2", "--resume"])
     err = capsys.readouterr().err
     assert code == 2 and "format 1" in err and "regenerate" in err
+
+
+def test_a_failed_segment_is_recorded_and_the_next_one_says_why(tmp_path, monkeypatch):
+    """The workflow's mode (record_failure): a failing tap writes the output with status
+    failed, its reason and the taps before it; the segment after it does not run."""
+    from analysis.run import runner
+    from simcore import mc
+    scene = load(SMALL, ["n_particles=144", "settle.check_interval_per_particle=350"])
+    real_tap = mc.MCSimulation.tap
+
+    def failing_tap(self, k, rng):
+        if k == 2:
+            raise FloatingPointError("injected failure in tap 2")
+        return real_tap(self, k, rng)
+
+    monkeypatch.setattr(mc.MCSimulation, "tap", failing_tap)
+    first, second = tmp_path / "a.nc", tmp_path / "b.nc"
+    ds = runner.simulate(dict(scene, taps=3), 5, 3, first, record_failure=True)
+    assert ds.attrs["status"] == "failed" and "injected failure in tap 2" in ds.attrs["reason"]
+    with xr.open_dataset(first) as f:
+        assert f.attrs["status"] == "failed" and list(f["tap"].values) == [0, 1]
+    ds = runner.simulate(dict(scene, taps=5), 5, 5, second, first_tap=4, start_from=first, record_failure=True)
+    assert ds.attrs["status"] == "failed" and "the segment before failed" in ds.attrs["reason"]
+    combined = runner.combine_files([first, second], tmp_path / "r.nc")
+    assert combined.attrs["status"] == "failed" and list(combined["tap"].values) == [0, 1]

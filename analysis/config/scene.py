@@ -8,6 +8,7 @@ defaults, model-specific ones included (its `allOf` branches).
 `analysis.config.build` turns a validated scene into a simulation.
 """
 import copy
+import functools
 import re
 from importlib import resources
 
@@ -44,11 +45,13 @@ class SceneError(ValueError):
     """A scene that cannot be run; the message names the key and the problem."""
 
 
+@functools.lru_cache(maxsize=1)   # parsed once per process: a sweep validates hundreds of scenes
 def _schema():
     text = resources.files("analysis.config").joinpath("schemas/scene.schema.yaml").read_text()
     return read_yaml(text)
 
 
+@functools.lru_cache(maxsize=1)
 def _validator_with_defaults():
     # jsonschema's documented recipe: fill "default"s while validating "properties"
     base = jsonschema.Draft202012Validator

@@ -3,8 +3,10 @@
 MC: a settle costs steps, and steps per particle are nearly independent of N
 (the check interval and the step-size schedule scale with N): on the 3456
 reference bed a pour took about 8000 and a gamma = 0.25 tap about 5500 trial
-moves per particle, at about 9.5e6 trial moves per second
-(benchmarks/mc_throughput.py).  DEM: (motion + relaxation time) / dt steps
+moves per particle, at about 1.4e7 trial moves per second with the
+neighbour-row kernel (benchmarks/mc_throughput.py, 2-vCPU development
+machine: 1.43e7 median, 1.62 s per reference tap; the cell search before it
+gave 4.3e6 side by side).  DEM: (motion + relaxation time) / dt steps
 per tap at the particle-steps rate of benchmarks/dem_throughput.py.  When the
 catalog already holds complete realizations of the same model and N, their
 measured wall time per tap is used instead.
@@ -14,7 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 
-MC_TRIALS_PER_SECOND = 9.5e6
+MC_TRIALS_PER_SECOND = 1.4e7
 MC_STEPS_PER_PARTICLE = {"pour": 8000.0, "tap": 5500.0}
 DEM_PARTICLE_STEPS_PER_SECOND = 8.0e6   # reference scene, mu = 0.1: pour 8.3e6, taps 8.6e6 (7.6e6 at rest)
 DEM_POUR_SECONDS = 1.5          # simulated time of a pour, s

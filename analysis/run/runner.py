@@ -241,7 +241,12 @@ def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_sec
         if upstream.attrs.get("status") == "failed":
             if not record_failure:
                 raise RunFailed(f"{start_from} holds a failed run: {upstream.attrs.get('reason')}")
-            return _write_failed(r, out, f"the segment before failed ({start_from}): {upstream.attrs.get('reason')}")
+            # nothing to run: record the upstream failure (a combine stops at the first failed part)
+            reason = f"the segment before failed ({start_from}): {upstream.attrs.get('reason')}"
+            print(f"taprelax: not run: {reason}", file=sys.stderr)
+            ds = upstream.assign_attrs(reason=reason)
+            realization.write_realization(ds, out)
+            return ds
     chain = find_chain(candidates, scene, seed, first_tap, taps)
     if chain:
         r.continue_from(chain)
