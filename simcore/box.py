@@ -44,3 +44,24 @@ def nearest_image(dx, length):
     if dx < -0.5 * length:
         return dx + length
     return dx
+
+
+@njit(cache=True, inline="always")
+def image_shift(d, length):
+    """The shift (0 or +-length) that brings a partner at separation d (|d| < 1.5 length)
+    to its nearest periodic image: nearest_image(d, length) == d + image_shift(d, length)."""
+    if d > 0.5 * length:
+        return -length
+    if d < -0.5 * length:
+        return length
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def wrap_once(x, length):
+    """(x mapped into [0, length), the shift added) for x at most one period out."""
+    if x < 0.0:
+        return x + length, length
+    if x >= length:
+        return x - length, -length
+    return x, 0.0

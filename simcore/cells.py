@@ -19,6 +19,8 @@ from numba import njit, types as _types
 from numba.core import cgutils as _cgutils
 from numba.extending import intrinsic as _intrinsic
 
+from .box import image_shift
+
 
 def make_geometry(lx, lz, y_lo, y_hi, min_cell):
     """Cell geometry covering [y_lo, y_hi] with cells no smaller than min_cell."""
@@ -421,15 +423,6 @@ def build_neighbour_rows(pos, lx, lz, skin):
     return start, deg, img, nbr, rev, shx, shz, geom, count, members, slot, cell_of
 
 
-@njit(cache=True, inline="always")
-def _nearest_shift(d, length):
-    if d > 0.5 * length:
-        return -length
-    if d < -0.5 * length:
-        return length
-    return 0.0
-
-
 @njit(cache=True)
 def _ref_cell(i, img, start, geom):
     """Grid cell of sphere i's reference (kept in i's frame, so wrapped here)."""
@@ -502,10 +495,10 @@ def rereference(i, pos, start, deg, img, nbr, rev, shx, shz, grid, count, member
                         continue
                     rj = start[j] + 1
                     dx = img[rj, 0] - xi
-                    dx += _nearest_shift(dx, lx)
+                    dx += image_shift(dx, lx)
                     dy = img[rj, 1] - yi
                     dz = img[rj, 2] - zi
-                    dz += _nearest_shift(dz, lz)
+                    dz += image_shift(dz, lz)
                     if dx * dx + dy * dy + dz * dz > rc2:
                         continue
                     p = b + ROW_HEAD + deg[i]
@@ -513,8 +506,8 @@ def rereference(i, pos, start, deg, img, nbr, rev, shx, shz, grid, count, member
                     if p >= start[i + 1] or q >= start[j + 1]:
                         return False
                     # the image of j nearest to i, from the current (wrapped) positions
-                    sx = _nearest_shift(pos[j, 0] - pos[i, 0], lx)
-                    sz = _nearest_shift(pos[j, 2] - pos[i, 2], lz)
+                    sx = image_shift(pos[j, 0] - pos[i, 0], lx)
+                    sz = image_shift(pos[j, 2] - pos[i, 2], lz)
                     img[p, 0] = pos[j, 0] + sx
                     img[p, 1] = pos[j, 1]
                     img[p, 2] = pos[j, 2] + sz

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .box import wrap_lateral
+from .box import image_shift, wrap_lateral, wrap_once
 from .cells import (make_geometry, cells_for, cell_of_point, cell_insert, cell_remove, find_pairs,
                     unit_sphere_overlaps, build_neighbour_rows, neighbour_rows_fit, rereference, prefetch_row,
                     ROW_HEAD)
@@ -102,6 +102,20 @@ class SettleResult:
         return self.accepted / self.steps if self.steps else math.nan
 
 
+@njit(cache=True, inline="always")
+def _adapt_step(delta, window, adapt_interval, adapt_acceptance, adapt_factor, delta_min):
+    """The step-size rule (SPEC): window = [steps, accepted] of the current interval; at its
+    end, delta shrinks by adapt_factor (not below delta_min) when fewer than adapt_acceptance
+    of its steps were accepted.  Returns delta."""
+    window[0] += 1
+    if window[0] == adapt_interval:
+        if window[1] < adapt_acceptance * adapt_interval:
+            delta = max(delta * adapt_factor, delta_min)
+        window[0] = 0
+        window[1] = 0
+    return delta
+
+
 @njit(cache=True)
 def mc_steps(pos, geom, count, members, slot, cell_of, rnd, delta, beta, window,
              adapt_interval, adapt_factor, adapt_acceptance, delta_min):
@@ -147,23 +161,8 @@ def mc_steps(pos, geom, count, members, slot, cell_of, rnd, delta, beta, window,
                     cell_remove(i, count, members, slot, cell_of)
                     if not cell_insert(i, c, count, members, slot, cell_of):
                         return delta, accepted, True
-        window[0] += 1
-        if window[0] == adapt_interval:
-            if window[1] < adapt_acceptance * adapt_interval:
-                delta = max(delta * adapt_factor, delta_min)
-            window[0] = 0
-            window[1] = 0
+        delta = _adapt_step(delta, window, adapt_interval, adapt_acceptance, adapt_factor, delta_min)
     return delta, accepted, False
-
-
-@njit(cache=True, inline="always")
-def _image_shift(d, length):
-    """The shift (0 or +-length) that brings a partner at separation d to its nearest image."""
-    if d > 0.5 * length:
-        return -length
-    if d < -0.5 * length:
-        return length
-    return 0.0
 
 
 @njit(cache=True)
@@ -212,22 +211,8 @@ def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
                                    cell_of, skin):
                     break
                 rereferenced += 1
-            xn = xu
-            wx = 0.0
-            if xn < 0.0:
-                xn += lx
-                wx = lx
-            elif xn >= lx:
-                xn -= lx
-                wx = -lx
-            zn = zu
-            wz = 0.0
-            if zn < 0.0:
-                zn += lz
-                wz = lz
-            elif zn >= lz:
-                zn -= lz
-                wz = -lz
+            xn, wx = wrap_once(xu, lx)
+            zn, wz = wrap_once(zu, lz)
             e_end = b + ROW_HEAD + deg[i]
             overlap = False
             if wx == 0.0 and wz == 0.0:
@@ -243,8 +228,8 @@ def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
                 # with the arithmetic of the cell search
                 for k in range(b + ROW_HEAD, e_end):
                     j = nbr[k]
-                    sx = _image_shift(pos[j, 0] - xn, lx)
-                    sz = _image_shift(pos[j, 2] - zn, lz)
+                    sx = image_shift(pos[j, 0] - xn, lx)
+                    sz = image_shift(pos[j, 2] - zn, lz)
                     dx = pos[j, 0] + sx - xn
                     ddy = pos[j, 1] - yn
                     dz = pos[j, 2] + sz - zn
@@ -278,12 +263,7 @@ def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
                     img[r, 0] = xn - shx[k]
                     img[r, 1] = yn
                     img[r, 2] = zn - shz[k]
-        window[0] += 1
-        if window[0] == adapt_interval:
-            if window[1] < adapt_acceptance * adapt_interval:
-                delta = max(delta * adapt_factor, delta_min)
-            window[0] = 0
-            window[1] = 0
+        delta = _adapt_step(delta, window, adapt_interval, adapt_acceptance, adapt_factor, delta_min)
         s_hi, s_lo = pcg64_advance(s_hi, s_lo, jumps, ncol)
         done += 1
     state[0] = s_hi
