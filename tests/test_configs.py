@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from analysis.cost import plan
+from analysis.run.cost import plan
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = sorted(p.name for p in (ROOT / "config").glob("*.yaml"))
