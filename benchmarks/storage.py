@@ -26,8 +26,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from analysis import realization as R          # noqa: E402
-from analysis.scene import load, observation_params   # noqa: E402
+from analysis.store import realization as R          # noqa: E402
+from analysis.config.scene import load                # noqa: E402
+from analysis.config.build import observation_params  # noqa: E402
 from simcore.observables import MAX_CONTACTS      # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent

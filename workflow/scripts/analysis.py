@@ -14,7 +14,7 @@ with xr.open_dataset(snakemake.input.ensemble) as ens:
 files, points = list(snakemake.input.realizations), snakemake.params.points
 if files:   # the realizations that finished (the ensemble names the others)
     import pandas as pd
-    from analysis.ensemble import finished
+    from analysis.stats.ensemble import finished
     files, table, _ = finished(files, pd.DataFrame(points))
     points = table.to_dict("records")
 ds = product(kind, ens, snakemake.params.swept, realization_files=files, points=points, **snakemake.params.options)
