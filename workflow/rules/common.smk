@@ -133,7 +133,8 @@ def simulate_args(wc):
     args += [f"--supersede {q(f)}" for f in superseded_segments(wc)]
     args += [f"--realization {q(REALIZATION.format(sweep=wc.sweep, point=wc.point))}",
              f"--realization-taps {int(sw.taps)}", f"--catalog {q(CATALOG)}", f"--sweep {q(wc.sweep)}",
-             f"--swept {q(','.join(sw.keys.values()))}", "--record-failure"]
+             f"--swept {q(','.join(sw.keys.values()))}", "--record-failure",
+             "--resume"]   # a rerun continues from the progress a killed or failed job saved (OUT.parts/)
     return " ".join(args)
 
 
