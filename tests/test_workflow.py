@@ -110,6 +110,27 @@ def test_catalog_lists_what_was_run(workdir):
     assert cat.sync() == 0
 
 
+def test_pull_gives_the_cube_and_the_catalog_lists_what_is_in_progress(workdir, tmp_path, capsys):
+    from analysis.cli import main
+    db = str(workdir / "results" / "catalog.sqlite")
+    out = tmp_path / "smoke.nc"
+    assert main(["pull", "--db", db, "--sweep", "smoke", "--out", str(out)]) == 0
+    with xr.open_dataset(out) as ds:
+        assert ds["nu"].dims == ("gamma", "seed", "tap") and ds.sizes["tap"] == 3
+        assert ds["nu_profile"].dims == ("gamma", "seed", "profile_tap", "y")
+    capsys.readouterr()
+    assert main(["catalog", "--db", db, "--in-progress"]) == 0
+    assert "(no rows)" in capsys.readouterr().out            # everything finished
+    scene = yaml.safe_load(xr.open_dataset(workdir / "results/realizations/smoke/gamma~0.2/seed~0.nc").attrs["scene"])
+    cat = Catalog(tmp_path / "catalog.sqlite")                # a chained realization between two segments
+    cat.start(tmp_path / "r.nc", scene, 0, 90000, sweep="long", taps_done=1999)
+    cat.progress(tmp_path / "r.nc", 4000)
+    assert main(["catalog", "--db", str(tmp_path / "catalog.sqlite"), "--in-progress", "--format", "csv"]) == 0
+    rows = capsys.readouterr().out.splitlines()
+    assert rows[0].startswith("path,sweep,seed,status,taps_done,taps_requested")
+    assert ",long,0,partial,4000,90000," in rows[1]
+
+
 def test_changing_one_value_reruns_only_its_realizations(workdir):
     write_sweep(workdir, sweep={"tap.gamma": [0.2, 0.3]})
     plan = planned(workdir)
@@ -141,6 +162,13 @@ def test_raising_taps_continues_from_checkpoints_bit_for_bit(workdir, tmp_path):
     assert_same_realization(target, fresh)
 
 
+def _cwd(proc):
+    try:
+        return Path(proc.cwd()).resolve()
+    except (psutil.Error, OSError):
+        return None
+
+
 def victim_out(proc):
     argv = proc.info["cmdline"]
     return argv[argv.index("--out") + 1]
@@ -154,11 +182,12 @@ def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir, t
            "--configfile", str(workdir / "sweep.yaml"), "--cores", "1"]
     run = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     victim = None
-    deadline = time.time() + 120
+    deadline = time.time() + 300            # the 21-40 segments start once a 0-20 one is done
     while victim is None and time.time() < deadline:
         for p in psutil.process_iter(["cmdline"]):
             argv = p.info["cmdline"] or []
-            if "simulate" in argv and "--out" in argv and "taps~21-40.nc" in " ".join(argv):
+            if "simulate" in argv and "--out" in argv and "taps~21-40.nc" in " ".join(argv) \
+                    and _cwd(p) == workdir.resolve():              # this test's job, not another run's
                 victim = p
                 break
         time.sleep(0.2)
