@@ -12,6 +12,11 @@ can move one sphere between cells in O(1) without rebuilding.  A cell that
 overflows is reported, never silently truncated.
 
 `geom` is a float64 array [nx, ny, nz, hx, hy, hz, y0, lx, lz].
+
+Why one file of about 600 lines: it also holds the MC neighbour rows (a Verlet list
+of image copies, built from the grid and re-referenced sphere by sphere through it)
+and the prefetch intrinsic their kernel uses; rows and grid share the cell
+arithmetic, and the MC kernel that reads them sits in simcore/mc.py.
 """
 import numpy as np
 from llvmlite import ir as _ir

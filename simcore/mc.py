@@ -21,6 +21,10 @@ overlap test searches the 27 cells around the trial position (`mc_steps`);
 after that (every tap settle) the kernel draws the same numbers itself and tests
 against neighbour rows (`mc_steps_rows`, see simcore/cells.py).  Both make the
 same decisions, so a settle's result does not depend on which ran when.
+
+Why one file of about 550 lines: both kernels, the settle that switches between
+them, the taps and the simulation object are one model; the neighbour-search data
+structures they use live in simcore/cells.py.
 """
 import math
 from dataclasses import dataclass, field

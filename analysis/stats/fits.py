@@ -28,6 +28,10 @@ How the fits are done, and why:
 - Limitation (documented, not hidden): the ensemble means at different taps come from
   the same realizations and are therefore correlated tap to tap; the fit treats them
   as independent.  The errors are calibrated for independent errors (tests/test_fits.py).
+
+Why one file of about 500 lines: the two laws share the fitting machinery (the grid
+start, the nu_0 propagation, the identifiability tests); split by law they would each
+need all of it.
   `bootstrap_fit` / `bootstrap_dataset` (resampling seeds, refitting) give errors that
   include that correlation; report them alongside when the per-seed cube is at hand.
 
