@@ -1,18 +1,21 @@
 """Storage cost of a long realization on the reference MC scene (N = 3456, 640 profile bins).
 
-A run saves its progress as parts (analysis.realization): every `--save-every`
-taps the taps since the last save go to a new file with the state after them.
-This benchmark writes such a run with synthetic observables (per-tap scalars at
-every tap, profiles and contact distributions on the default schedule) up to
-10^5 taps and prints, as JSON, for 10^2, 10^3, 10^4 and 10^5 taps done:
+A run saves its progress as parts (analysis.store.realization): every
+`--save-every` taps the taps since the last save go to a new file with the
+state after them; the records stay in memory, and the realization file is
+written from them once at the end.  This benchmark does what the runner does,
+with synthetic observables (per-tap scalars at every tap, profiles and contact
+distributions on the default schedule), up to 10^5 taps, and prints as JSON,
+for 10^2, 10^3, 10^4 and 10^5 taps done:
 
 - save_seconds: the median time of the saves around that count (a save must
   cost the same however many taps are done);
-- bytes_per_tap: the size of the realization file combined from the parts up
-  to that count, divided by the taps (amortised);
-- combine_seconds: the one-off time to combine the parts into that file.
+- bytes_per_tap: the size of the realization file of that many taps divided by
+  the taps (amortised), and write_seconds, the time of that one final write;
+- resume_seconds (up to --resume-up-to taps): the one-off cost of a resumed run
+  reading all parts back and combining them.
 
-    python benchmarks/storage.py [--taps 100000] [--save-every 100]
+    python benchmarks/storage.py [--taps 100000] [--save-every 100] [--resume-up-to 10000]
 """
 import argparse
 import json
@@ -57,7 +60,9 @@ def synthetic_record(k, rng, bins, kept):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--taps", type=int, default=100_000)
-    ap.add_argument("--save-every", type=int, default=100, help="taps per save (a 300 s save interval at ~2 s per tap is ~150)")
+    ap.add_argument("--save-every", type=int, default=100,
+                    help="taps per save (a 300 s save interval at ~1.6 s per reference tap is ~190)")
+    ap.add_argument("--resume-up-to", type=int, default=10_000, help="time the resume (read all parts) up to here")
     args = ap.parse_args()
     scene = load(ROOT / "config" / "scenes" / "mc_reference.yaml")
     scene["taps"] = args.taps
@@ -67,42 +72,50 @@ def main():
     rng = np.random.default_rng(0)
     positions = rng.random((scene["n_particles"], 3)) * [12.0, 22.0, 12.0]
     marks = [m for m in (100, 1_000, 10_000, 100_000) if m <= args.taps]
-    results, saves, parts = [], [], []
+    results, saves, parts, records = [], [], [], []
+
+    def dataset(recs, first):
+        return R.build_dataset(scene, 0, recs, obs.bin_centres, positions, {}, {"position": positions},
+                               MC_DIAGNOSTICS, args.taps, first_tap=first)
+
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        first = 0
         t_all = time.perf_counter()
+        first = 0
         while first <= args.taps:
             last = min(first + args.save_every - 1, args.taps) if first else min(args.save_every, args.taps)
-            records = [synthetic_record(k, rng, bins, kept) for k in range(first, last + 1)]
+            new = [synthetic_record(k, rng, bins, kept) for k in range(first, last + 1)]
+            records += new
             positions += 1e-3 * rng.standard_normal(positions.shape)
-            ds = R.build_dataset(scene, 0, records, obs.bin_centres, positions, {}, {"position": positions},
-                                 MC_DIAGNOSTICS, args.taps, first_tap=first)
             path = tmp / f"taps~{first}-{last}.nc"
             t0 = time.perf_counter()
-            R.write_realization(ds, path)
-            saves.append((last, time.perf_counter() - t0))
+            R.write_realization(dataset(new, first), path)          # the save: only the new taps
+            saves.append(time.perf_counter() - t0)
             parts.append(path)
             for m in marks:
                 if first <= m <= last:
+                    out = tmp / f"final_{m}.nc"
                     t0 = time.perf_counter()
-                    combined = R.combine([R.open_realization(p) for p in parts])
-                    out = tmp / f"combined_{m}.nc"
-                    R.write_realization(combined, out)
-                    combine_s = time.perf_counter() - t0
-                    near = sorted(s for done, s in saves[-5:])
-                    results.append({"taps": m, "bytes_per_tap": os.path.getsize(out) / (last + 1),
-                                    "file_bytes": os.path.getsize(out), "save_seconds": near[len(near) // 2],
-                                    "combine_seconds": combine_s, "parts": len(parts),
-                                    "profile_taps": int(combined.sizes["profile_tap"])})
+                    R.write_realization(dataset(records, 0), out)   # the final write, from memory
+                    write_s = time.perf_counter() - t0
+                    row = {"taps": m, "bytes_per_tap": os.path.getsize(out) / (last + 1),
+                           "file_bytes": os.path.getsize(out), "save_seconds": float(np.median(saves[-5:])),
+                           "write_seconds": write_s, "parts": len(parts)}
+                    if m <= args.resume_up_to:
+                        t0 = time.perf_counter()
+                        R.combine([R.open_realization(p) for p in parts])
+                        row["resume_seconds"] = time.perf_counter() - t0
+                    with R.open_realization(out) as ds:
+                        row["profile_taps"] = int(ds.sizes["profile_tap"])
                     out.unlink()
-                    print(json.dumps(results[-1]), file=sys.stderr, flush=True)
+                    results.append(row)
+                    print(json.dumps(row), file=sys.stderr, flush=True)
             first = last + 1
         total = time.perf_counter() - t_all
     print(json.dumps({"benchmark": "storage", "scene": "config/scenes/mc_reference.yaml", "n_particles": scene["n_particles"],
                       "profile_bins": bins, "save_every_taps": args.save_every, "saves": len(saves),
-                      "median_save_seconds": float(np.median([s for _, s in saves])),
-                      "wall_seconds": total, "results": results}, indent=1))
+                      "median_save_seconds": float(np.median(saves)), "wall_seconds": total,
+                      "results": results}, indent=1))
 
 
 if __name__ == "__main__":

@@ -167,9 +167,9 @@ def test_progress_saves_are_parts_and_the_result_equals_one_run(tmp_path):
     runner.simulate(scene, 6, 3, long)
     r = runner.Realization(scene, 6, 3, saved)
     r.run(checkpoint_seconds=0.0)
-    names = [p.name for p in r.chain]
+    names = [p.name for p in r.written]
     assert names == ["taps~0-1.nc", "taps~2-2.nc"]      # the first save after tap 1; tap 3 is the unsaved tail
-    for p, taps in zip(r.chain, ([0, 1], [2])):
+    for p, taps in zip(r.written, ([0, 1], [2])):
         with xr.open_dataset(p) as ds:
             assert list(ds["tap"].values) == taps
     from analysis.store.realization import write_realization

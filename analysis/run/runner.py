@@ -6,12 +6,14 @@ checkpoint, restore, diagnostics; `simcore.RecordsTimeSeries` when a model
 records nu against time).  Tap k draws from `stage_rng(seed, k)`, so a realization resumed
 from a saved state continues exactly as an uninterrupted run would.
 
-Progress is saved as *parts* (analysis.realization): every
+Progress is saved as *parts* (analysis.store.realization): every
 `checkpoint_seconds` the taps recorded since the last save go to a new file
 `<out>.parts/taps~A-B.nc` with the state after tap B, so a save costs the same
-whatever the number of taps done.  When all taps are done the parts are
-combined into `out` (one write) and removed.  A run that fails or is killed
-keeps its parts: `--resume` continues from the last one.
+whatever the number of taps done.  The records also stay in memory (a few
+hundred bytes a tap), so when all taps are done `out` is written from them in
+one go and the parts are removed; parts are read back only when a run resumes
+from them.  A run that fails or is killed keeps its parts: `--resume`
+continues from the last one.
 
 An output may cover only taps first_tap..taps (a workflow segment): it then
 starts from the state at the end of `start_from`, the part before it.
@@ -55,13 +57,15 @@ class Realization:
         self.obs = observation_params(scene)
         self.kept_profile = realization.profile_schedule(scene)
         self.wanted_snapshots = set(scene["observe"]["snapshots"])
-        self.chain = []            # saved parts (paths) holding taps first_tap .. next_tap - 1
+        self.chain = []            # parts of earlier runs holding taps first_tap .. run_from - 1
+        self.written = []          # parts this run saved (its records stay in memory too)
+        self.state_before_failure = None   # (positions, checkpoint) before a tap that failed
         self.next_tap = self.first_tap
         self._fresh()
 
     def _fresh(self):
-        """Records and snapshots of the taps not saved yet."""
-        self.records, self.snapshots, self.unsaved_from = [], {}, self.next_tap
+        """This run's records and snapshots start at the next tap; none of them saved yet."""
+        self.records, self.snapshots, self.run_from, self.saved = [], {}, self.next_tap, 0
 
     def _record(self, k, diag, wall):
         pos = self.sim.positions_in_d()
@@ -80,8 +84,8 @@ class Realization:
         self.next_tap = k + 1
 
     def continue_from(self, chain):
-        """Take the saved parts `chain` (contiguous from first_tap) as done and restore
-        the state at the end of the last one."""
+        """Take the saved parts `chain` of earlier runs (contiguous from first_tap) as done
+        and restore the state at the end of the last one."""
         last = realization.open_realization(chain[-1])
         self.sim.restore(realization.state_of(last))
         self.chain = list(chain)
@@ -99,31 +103,33 @@ class Realization:
                              f"this part starts at tap {self.first_tap}")
         self.sim.restore(realization.state_of(ds))
 
-    def dataset(self, state=None, reason=None):
-        """The dataset of the unsaved taps; `state` = (positions, checkpoint) taken before
-        a tap that failed, else the simulation's current state."""
+    def dataset(self, state=None, reason=None, since=0):
+        """The dataset of this run's taps from its record `since` on; `state` = (positions,
+        checkpoint) taken before a tap that failed, else the simulation's current state."""
         positions, checkpoint = state or (self.sim.positions_in_d(), self.sim.checkpoint())
+        first = self.run_from + since
+        snapshots = {t: p for t, p in self.snapshots.items() if t >= first}
         ds = realization.build_dataset(
-            self.scene, self.seed, self.records, self.obs.bin_centres, positions,
-            self.snapshots, checkpoint, self.sim.diagnostics, self.taps, first_tap=self.unsaved_from,
-            reason=reason)
+            self.scene, self.seed, self.records[since:], self.obs.bin_centres, positions,
+            snapshots, checkpoint, self.sim.diagnostics, self.taps, first_tap=first, reason=reason)
         ds.attrs.update({f"cost.{k}": v for k, v in realization.cost_of(ds).items()})
         return ds
 
     def save_part(self, state=None):
-        """Write the unsaved taps as the next part of the chain (constant work per save)."""
-        if not self.records:
+        """Write the taps since the last save, and the state, as a part: constant work per
+        save whatever the taps done (the records stay in memory for the final write)."""
+        if len(self.records) == self.saved:
             return
-        path = parts_dir(self.out) / part_name(self.unsaved_from, self.next_tap - 1)
-        realization.write_realization(self.dataset(state), path)
-        self.chain.append(path)
-        self._fresh()
+        path = parts_dir(self.out) / part_name(self.run_from + self.saved, self.next_tap - 1)
+        realization.write_realization(self.dataset(state, since=self.saved), path)
+        self.written.append(path)
+        self.saved = len(self.records)
 
     def result(self, reason=None):
-        """The whole output: the saved chain and the unsaved taps, combined."""
+        """The whole output: the parts of earlier runs (read once) and this run's taps."""
         pieces = [realization.open_realization(p) for p in self.chain]
         if self.records or not pieces:
-            pieces.append(self.dataset(reason=reason))
+            pieces.append(self.dataset(state=self.state_before_failure, reason=reason))
         ds = realization.combine(pieces)
         if reason:
             ds.attrs.update(status="failed", reason=str(reason))
@@ -143,6 +149,7 @@ class Realization:
                 diag = self.sim.tap(k, stage_rng(self.seed, k))
             except Exception:
                 # keep every completed tap: they and the state before the failing one become a part
+                self.state_before_failure = before
                 self.save_part(before)
                 raise
             self._record(k, diag, time.perf_counter() - t0)
@@ -257,12 +264,12 @@ def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_sec
     except Exception as exc:
         reason = f"{type(exc).__name__}: {exc}"
         if not record_failure:
-            where = f"; the completed taps are kept in {pdir}/ (continue with --resume)" if r.chain else ""
+            where = f"; the completed taps are kept in {pdir}/ (continue with --resume)" if r.written else ""
             raise RunFailed(f"{reason}{where}") from exc
         return _write_failed(r, out, reason)
     ds = r.result()
     realization.write_realization(ds, out)
-    _remove(r.chain, keep=out)
+    _remove(r.chain + r.written, keep=out)
     _remove([Path(p) for p in supersede], keep=out)
     if pdir.is_dir() and not any(pdir.iterdir()):
         pdir.rmdir()
