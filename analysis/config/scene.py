@@ -9,6 +9,7 @@ defaults, model-specific ones included (its `allOf` branches).
 """
 import copy
 import functools
+import math
 import re
 from importlib import resources
 
@@ -36,9 +37,95 @@ _Loader.add_implicit_resolver(
     list("-+0123456789."))
 
 
+MAX_YAML_BYTES = 1 << 20        # a scene or sweep configuration is a few kB; refuse anything above 1 MiB
+MAX_YAML_NODES = 100_000        # nodes after expanding aliases: bounds a "billion laughs" alias bomb
+
+
+def _construct_mapping(loader, node, deep=False):
+    """A mapping that refuses a key given twice (YAML says keys are unique; PyYAML keeps the last)."""
+    loader.flatten_mapping(node)
+    seen = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        try:
+            hash(key)
+        except TypeError:
+            raise yaml.constructor.ConstructorError(None, None, f"unhashable key {key!r}", key_node.start_mark)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key '{key}' (first given at line {seen[key].line + 1})",
+                key_node.start_mark)
+        seen[key] = key_node.start_mark
+    return yaml.SafeLoader.construct_mapping(loader, node, deep)
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def _expanded_size(node, memo, limit):
+    """Nodes of the document once every alias is expanded (memoised: the graph is shared)."""
+    key = id(node)
+    if key in memo:
+        return memo[key]
+    memo[key] = limit + 1          # a node reached again while being counted: a cycle, too big
+    if isinstance(node, yaml.SequenceNode):
+        size = 1 + sum(_expanded_size(n, memo, limit) for n in node.value)
+    elif isinstance(node, yaml.MappingNode):
+        size = 1 + sum(_expanded_size(k, memo, limit) + _expanded_size(v, memo, limit) for k, v in node.value)
+    else:
+        size = 1
+    memo[key] = size = min(size, limit + 1)
+    return size
+
+
 def read_yaml(text_or_stream):
-    """YAML with 1.2 number syntax (1e5 and 1.0e5 are numbers)."""
-    return yaml.load(text_or_stream, Loader=_Loader)
+    """YAML with 1.2 number syntax (1e5 and 1.0e5 are numbers), keys unique, at most
+    MAX_YAML_BYTES long and MAX_YAML_NODES nodes with aliases expanded."""
+    text = text_or_stream if isinstance(text_or_stream, (str, bytes)) else text_or_stream.read(MAX_YAML_BYTES + 1)
+    if len(text) > MAX_YAML_BYTES:
+        raise yaml.YAMLError(f"longer than {MAX_YAML_BYTES} bytes")
+    loader = _Loader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        if _expanded_size(node, {}, MAX_YAML_NODES) > MAX_YAML_NODES:
+            raise yaml.YAMLError(f"more than {MAX_YAML_NODES} values once its aliases (*name) are expanded")
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
+
+
+def read_yaml_file(path, what="scene file"):
+    """A YAML file read with read_yaml; every way it can be unreadable is a SceneError naming it."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_YAML_BYTES + 1)
+    except FileNotFoundError:
+        raise SceneError(f"{what} not found: {path}") from None
+    except IsADirectoryError:
+        raise SceneError(f"{what} {path} is a directory, not a YAML file") from None
+    except OSError as exc:
+        raise SceneError(f"{what} {path} cannot be read: {exc.strerror or exc}") from None
+    if len(data) > MAX_YAML_BYTES:
+        raise SceneError(f"{what} {path} is longer than {MAX_YAML_BYTES} bytes: not a scene or sweep configuration")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise SceneError(f"{what} {path} is not a text (UTF-8) file") from None
+    if "\x00" in text:
+        raise SceneError(f"{what} {path} is not a text file (it holds NUL bytes)")
+    try:
+        return read_yaml(text)
+    except yaml.YAMLError as exc:
+        raise SceneError(f"{what} {path} is not valid YAML: {_short(exc)}") from None
+    except RecursionError:
+        raise SceneError(f"{what} {path} nests too deeply") from None
+
+
+def _short(exc, limit=300):
+    text = " ".join(str(exc).split())
+    return text if len(text) <= limit else text[:limit] + " ..."
 
 
 class SceneError(ValueError):
@@ -72,6 +159,9 @@ def _key_of(error):
     return ".".join(str(p) for p in error.absolute_path) or "(top level)"
 
 
+_KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
 def apply_overrides(scene: dict, overrides) -> dict:
     """Apply `key.sub=value` strings (values parsed as YAML) to a copy of the scene;
     `key=null` removes the key."""
@@ -80,13 +170,20 @@ def apply_overrides(scene: dict, overrides) -> dict:
         if "=" not in item:
             raise SceneError(f"--set expects key=value, got {item!r}")
         key, text = item.split("=", 1)
-        parts = key.strip().split(".")
+        key = key.strip()
+        parts = key.split(".")
+        if not all(_KEY.match(p) for p in parts):
+            raise SceneError(f"--set {key!r}: not a scene key (dotted names of letters, digits and _, "
+                             "e.g. tap.gamma)")
+        try:
+            value = read_yaml(text)
+        except yaml.YAMLError as exc:
+            raise SceneError(f"--set {key}: the value {text[:80]!r} is not valid YAML: {_short(exc)}") from None
         node = out
         for p in parts[:-1]:
             node = node.setdefault(p, {})
             if not isinstance(node, dict):
                 raise SceneError(f"--set {key}: '{p}' is not a section")
-        value = read_yaml(text)
         if value is None:
             node.pop(parts[-1], None)
         else:
@@ -108,22 +205,63 @@ def validate(scene: dict) -> dict:
                                      f"this scene has model '{model}'")
     for section in MODEL_SECTIONS.get(model, ()):
         scene.setdefault(section, {})
+    bad = [f"  {key}: {value!r} is not a finite number" for key, value in _leaves(scene)
+           if isinstance(value, float) and not math.isfinite(value) and (key, value) not in ALLOWED_NON_FINITE]
+    if bad:
+        raise SceneError("invalid scene:\n" + "\n".join(bad)
+                         + ("\n  (only settle.beta may be .inf)" if any(k.startswith("  settle.beta") for k in bad) else ""))
     errors = sorted(_validator_with_defaults().iter_errors(scene), key=lambda e: list(e.absolute_path))
     if errors:
         lines = [f"  {_key_of(e)}: {e.message}" for e in errors]
         raise SceneError("invalid scene:\n" + "\n".join(lines))
+    _as_integers(scene, _schema())
     _check_semantics(scene)
     return scene
 
 
+ALLOWED_NON_FINITE = {("settle.beta", math.inf)}   # beta = .inf: only moves that do not raise a sphere
+
+
+def _leaves(node, prefix=""):
+    """(dotted key, value) of every value of a nested scene, list items as key[i]."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _leaves(v, f"{prefix}.{k}" if prefix else str(k))
+    elif isinstance(node, (list, tuple)):
+        for i, v in enumerate(node):
+            yield from _leaves(v, f"{prefix}[{i}]")
+    else:
+        yield prefix, node
+
+
+def _as_integers(node, schema):
+    """An integer key given as a float with an integral value (n_particles: 72.0, 1e4) is
+    accepted by JSON Schema; make it the int the simulation needs."""
+    if isinstance(node, dict):
+        props = schema.get("properties", {})
+        for k, v in node.items():
+            sub = props.get(k)
+            if not isinstance(sub, dict):
+                continue
+            types = sub.get("type")
+            if (types == "integer" or (isinstance(types, list) and "integer" in types)) and isinstance(v, float):
+                node[k] = int(v)
+            else:
+                _as_integers(v, sub)
+    elif isinstance(node, list) and isinstance(schema.get("items"), dict):
+        items = schema["items"]
+        for i, v in enumerate(node):
+            if items.get("type") == "integer" and isinstance(v, float):
+                node[i] = int(v)
+            else:
+                _as_integers(v, items)
+
+
 def load(path, overrides=()) -> dict:
-    try:
-        with open(path) as fh:
-            raw = read_yaml(fh)
-    except FileNotFoundError:
-        raise SceneError(f"scene file not found: {path}") from None
-    except yaml.YAMLError as exc:
-        raise SceneError(f"scene file {path} is not valid YAML: {exc}") from None
+    raw = read_yaml_file(path, "scene file")
+    if raw is not None and not isinstance(raw, dict):
+        raise SceneError(f"scene file {path}: a scene must be a mapping of keys to values, "
+                         f"not a {type(raw).__name__}")
     return validate(apply_overrides(raw or {}, overrides))
 
 
@@ -175,3 +313,6 @@ def _check_semantics(scene):
             raise SceneError("drive.duration: required for drive.mode 'vibration'")
         if "delta0" in scene["pour"]:
             raise SceneError("pour.delta0: MC only")
+        if "Gamma" in drv and scene["gravity"] <= 0:
+            raise SceneError(f"gravity: {scene['gravity']}: a drive given by drive.Gamma = a (2 pi f)^2 / g "
+                             "needs gravity > 0 (give drive.amplitude_over_d instead)")

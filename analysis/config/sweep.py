@@ -8,6 +8,8 @@ every (point, seed) is one realization.  Every realization's scene is
 validated here, before any job runs.
 """
 import itertools
+import math
+import re
 from importlib import resources
 from dataclasses import dataclass, field
 
@@ -15,26 +17,97 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from analysis.config.scene import SceneError, load, read_yaml
+from analysis.config.scene import ALLOWED_NON_FINITE, SceneError, load, read_yaml, read_yaml_file
 
 # keys that describe the same thing in different ways: setting one removes the others
 # from the scene ((Gamma, f) or (a/d, f) for a drive; gamma, lam or match_gamma for a tap)
 ALTERNATES = [("drive.Gamma", "drive.amplitude_over_d"), ("tap.gamma", "tap.lam", "tap.match_gamma")]
 
 
-def expand_values(spec):
+MAX_REALIZATIONS = 100_000        # per sweep: a sweep larger than this is a typo, not a study
+NOT_SWEPT = {"taps": "the sweep's own `taps` (one count per sweep; make several sweeps for several counts)",
+             "seed": "the sweep's `seeds` (a count or a list)",
+             "model": "one sweep per model (make two sweeps)"}
+# a swept value becomes a path part `key~value`: letters, digits and . _ + - only, no `..`
+SAFE_VALUE = re.compile(r"^[A-Za-z0-9_.+-]+$")
+# characters refused in the paths a configuration names (scene, catalog): they reach a shell
+# (quoted), Snakemake's patterns ({ }) and globbing; spaces are fine
+UNSAFE_PATH = re.compile(r"[\x00-\x1f\x7f;|&$`<>*?{}\[\]'\"\\!]")
+
+
+def path_part(key, value):
+    """The text a swept value has in paths (`key~TEXT`); refuses values that would not make
+    one safe path part, naming the key."""
+    if isinstance(value, bool) or value is None or not isinstance(value, (int, float, str)):
+        what = type(value).__name__ if value is not None else "null"
+        hint = (f" (sweep its keys instead, e.g. {key}.{next(iter(value))})"
+                if isinstance(value, dict) and value else "")
+        raise SceneError(f"sweep.{key}: a swept value must be a number or a short name, got a {what} "
+                         f"{_clip(value)}{hint}")
+    if isinstance(value, float) and not math.isfinite(value) and (key, value) not in ALLOWED_NON_FINITE:
+        raise SceneError(f"sweep.{key}: {value} is not a finite number")
+    text = str(value)
+    if not SAFE_VALUE.match(text) or ".." in text or len(text) > 64:
+        raise SceneError(f"sweep.{key}: the value {_clip(value)} cannot be part of a file name: a swept value "
+                         "may hold only letters, digits and . _ + - (no '/', '..', spaces or shell "
+                         "characters, at most 64 characters); name files in `set` instead")
+    return text
+
+
+def _clip(value, n=60):
+    text = repr(value)
+    return text if len(text) <= n else text[:n] + "..."
+
+
+def check_config_path(where, path):
+    """A path a configuration names (the scene, the catalog): a non-empty string without
+    control or shell characters."""
+    if not isinstance(path, str) or not path.strip():
+        raise SceneError(f"{where}: must be a non-empty path, got {_clip(path)}")
+    bad = UNSAFE_PATH.search(path)
+    if bad:
+        raise SceneError(f"{where}: the path {_clip(path)} holds {bad.group()!r}; paths may not hold control "
+                         "characters or any of ; | & $ ` < > * ? { } [ ] ' \" \\ !")
+    return path
+
+
+def expand_values(spec, key="value"):
     """A list, or a range {start, stop, num[, log]} / {start, stop, step} (stop included)."""
     if isinstance(spec, list):
         return spec
+    for name in ("start", "stop", "step"):
+        if name in spec and not math.isfinite(spec[name]):
+            raise SceneError(f"sweep.{key}.{name}: {spec[name]} is not a finite number")
     if "num" in spec:
+        if spec["num"] > MAX_REALIZATIONS:
+            raise SceneError(f"sweep.{key}.num: {spec['num']} values, at most {MAX_REALIZATIONS}")
         if spec.get("log"):
+            if spec["start"] <= 0 or spec["stop"] <= 0:
+                raise SceneError(f"sweep.{key}: a log range needs start and stop > 0")
             values = np.geomspace(spec["start"], spec["stop"], spec["num"])
         else:
             values = np.linspace(spec["start"], spec["stop"], spec["num"])
     else:
-        n = int(np.floor((spec["stop"] - spec["start"]) / spec["step"] + 1e-9)) + 1
+        count = (spec["stop"] - spec["start"]) / spec["step"] + 1e-9
+        if count > MAX_REALIZATIONS:
+            raise SceneError(f"sweep.{key}: {spec} gives {count:.3g} values, at most {MAX_REALIZATIONS}")
+        if count < 0:
+            raise SceneError(f"sweep.{key}: stop {spec['stop']} is below start {spec['start']}: no values")
+        n = int(np.floor(count)) + 1
         values = spec["start"] + spec["step"] * np.arange(n)
     return [float(f"{v:.12g}") for v in values]
+
+
+def _check_swept(name, key, values):
+    if key in NOT_SWEPT or key.split(".")[0] in NOT_SWEPT:
+        raise SceneError(f"sweeps.{name}.sweep.{key}: cannot be swept; use {NOT_SWEPT[key.split('.')[0]]}")
+    seen = {}
+    for v in values:
+        text = path_part(key, v)
+        if text in seen:
+            raise SceneError(f"sweeps.{name}.sweep.{key}: {_clip(v)} and {_clip(seen[text])} are the same "
+                             f"point ({key}~{text}): each swept value once")
+        seen[text] = v
 
 
 def column_names(keys):
@@ -128,12 +201,26 @@ def segment_bounds(taps, per_segment):
 def load_sweeps(config: dict, seconds_per_tap=None):
     """Sweeps of a (schema-validated) configuration; every realization's scene is checked."""
     sweeps = {}
+    check_config_path("catalog", config.get("catalog", "results/catalog.sqlite"))
     for name, spec in config.get("sweeps", {}).items():
-        swept = {k: expand_values(v) for k, v in (spec.get("sweep") or {}).items()}
+        check_config_path(f"sweeps.{name}.scene", spec["scene"])
+        for key in spec.get("set") or {}:
+            if key in NOT_SWEPT:
+                raise SceneError(f"sweeps.{name}.set.{key}: not a scene override here; use {NOT_SWEPT[key]}")
+        try:
+            swept = {k: expand_values(v, k) for k, v in (spec.get("sweep") or {}).items()}
+            for k, values in swept.items():
+                _check_swept(name, k, values)
+        except SceneError as exc:
+            text = str(exc)
+            raise SceneError(text if text.startswith("sweeps.") else f"sweeps.{name}.{text}") from None
         keys = list(swept)
         cols = column_names(keys)
         seeds = spec["seeds"]
         seeds = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+        total = math.prod(len(v) for v in swept.values()) * len(seeds)
+        if total > MAX_REALIZATIONS:
+            raise SceneError(f"sweeps.{name}: {total} realizations, at most {MAX_REALIZATIONS} per sweep")
         rows = [dict({cols[k]: v for k, v in zip(keys, values)}, seed=s)
                 for values in itertools.product(*swept.values()) for s in seeds]
         table = pd.DataFrame(rows, columns=[cols[k] for k in keys] + ["seed"])
@@ -158,8 +245,9 @@ def load_sweeps(config: dict, seconds_per_tap=None):
 def load_config(path, seconds_per_tap=None):
     """Read and validate a sweep configuration file (schema, then every scene)."""
     import jsonschema
-    with open(path) as fh:
-        config = read_yaml(fh) or {}
+    config = read_yaml_file(path, "sweep configuration") or {}
+    if not isinstance(config, dict):
+        raise SceneError(f"sweep configuration {path}: must be a mapping (sweeps: ...), not a {type(config).__name__}")
     schema = yaml.safe_load(resources.files("analysis.config").joinpath("schemas/sweeps.schema.yaml").read_text())
     errors = sorted(jsonschema.Draft202012Validator(schema).iter_errors(config), key=lambda e: list(e.absolute_path))
     if errors:

@@ -8,10 +8,14 @@ from snakemake.exceptions import WorkflowError
 from analysis.store.catalog import Catalog
 from analysis.run.cost import seconds_per_tap, slurm_runtime_minutes
 from analysis.present.kinds import KINDS as ANALYSES
-from analysis.config.scene import SceneError
+from analysis.config.scene import SceneError, read_yaml_file
 from analysis.config.sweep import load_sweeps
 
 try:
+    # Snakemake's own reader keeps the last of two equal keys (a sweep silently dropped): read
+    # each configuration file again with ours, which refuses that (and oversized, aliased input)
+    for _configfile in workflow.configfiles:
+        read_yaml_file(_configfile, "configuration file")
     # every realization's scene is validated here, before any job runs
     SWEEPS = load_sweeps(config, seconds_per_tap) if "sweeps" in config else {}
 except SceneError as exc:
