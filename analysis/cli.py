@@ -6,19 +6,49 @@ from analysis.config import scene as scenes
 
 
 def _simulate(args):
-    from analysis.run.runner import simulate, progress_bar
-    sc = scenes.load(args.scene, args.set)
+    from analysis.run.runner import check_output
+    from analysis.store.files import locked
+    try:
+        sc = scenes.load(args.scene, args.set)
+    except scenes.SceneError as exc:
+        text = str(exc)
+        raise scenes.SceneError(text if args.scene in text else f"{args.scene}: {text}") from None
     seed = sc["seed"] if args.seed is None else args.seed
     taps = sc["taps"] if args.taps is None else args.taps
     if taps < 0:
         raise scenes.SceneError(f"--taps must be >= 0, got {taps}")
     if seed < 0:
         raise scenes.SceneError(f"--seed must be >= 0, got {seed}")
+    if seed > SEED_MAX:
+        raise scenes.SceneError(f"--seed must be at most 2^63 - 1 = {SEED_MAX} (stored as a netCDF int64), got {seed}")
+    if taps > TAPS_MAX:
+        raise scenes.SceneError(f"--taps must be at most {TAPS_MAX}, got {taps}")
     if not 0 <= args.first_tap <= taps:
         raise scenes.SceneError(f"--first-tap must be between 0 and --taps ({taps}), got {args.first_tap}")
     if (args.first_tap > 0) != (args.start_from is not None):
         raise scenes.SceneError("--start-from (the part before) goes with --first-tap > 0, and only with it")
     sc["seed"], sc["taps"] = seed, taps
+    _check_memory(sc, taps, args.scene)
+    check_output(args.out, sc, seed, taps, resume=args.resume, scene_path=args.scene)
+    with locked(args.out):
+        _run(args, sc, seed, taps)
+
+
+def _check_memory(sc, taps, what):
+    """Refuse a run the machine cannot hold, before allocating anything."""
+    import psutil
+    from analysis.run.cost import memory_bytes
+    need = memory_bytes(sc, taps)
+    have = psutil.virtual_memory().available
+    if need > have:
+        raise scenes.SceneError(
+            f"{what}: this run needs about {need / 1e9:.3g} GB of memory (n_particles={sc['n_particles']}, "
+            f"box {sc['box']['lx']} x {sc['box']['lz']} d, {taps} taps, observe.bin_width="
+            f"{sc['observe']['bin_width']}); this machine has {have / 1e9:.3g} GB available")
+
+
+def _run(args, sc, seed, taps):
+    from analysis.run.runner import simulate, progress_bar
     realization_path = args.realization or args.out
     total = args.realization_taps if args.realization_taps is not None else taps
     cat = None
@@ -55,6 +85,7 @@ def _simulate(args):
 
 def _combine(args):
     from analysis.run.runner import combine_files
+    _plain_output(args.out, args.parts)
     ds = combine_files(args.parts, args.out)
     if args.catalog:
         from analysis.store.catalog import Catalog
@@ -73,7 +104,17 @@ def _where(items):
         if "=" not in item:
             raise scenes.SceneError(f"--where expects KEY=VALUE, got {item!r}")
         k, v = item.split("=", 1)
-        out[k.strip()] = yaml.safe_load(v)
+        k = k.strip()
+        if not k:
+            raise scenes.SceneError(f"--where {item!r}: no key before '='")
+        try:
+            value = scenes.read_yaml(v)
+        except yaml.YAMLError as exc:
+            raise scenes.SceneError(f"--where {k}: the value {v[:80]!r} is not valid YAML "
+                                    f"({scenes._short(exc, 120)})") from None
+        if not isinstance(value, (int, float, str)):
+            raise scenes.SceneError(f"--where {k}: compare with one number or name, got {v[:80]!r}")
+        out[k] = value
     return out
 
 
@@ -87,11 +128,8 @@ def _show(df, fmt):
 
 
 def _catalog(args):
-    from pathlib import Path
     from analysis.store.catalog import Catalog
-    if not Path(args.db).exists():
-        raise scenes.SceneError(f"no results database at {args.db}")
-    cat = Catalog(args.db)
+    cat = Catalog(args.db, create=False)
     if args.sync:
         cat.sync()
     if args.datasets:
@@ -108,12 +146,27 @@ def _catalog(args):
 def _pull(args):
     from analysis.store.catalog import Catalog
     from analysis.stats.ensemble import pull
-    ds = pull(Catalog(args.db), args.sweep, _where(args.where))
     from analysis.store.files import write_atomic
     from analysis.store.realization import encoding
+    _plain_output(args.out, (args.db,))
+    ds = pull(Catalog(args.db, create=False), args.sweep, _where(args.where))
     write_atomic(ds, args.out, encoding=encoding(ds))
     dims = ", ".join(f"{k}={v}" for k, v in ds.sizes.items())
     print(f"{args.out}: {dims}")
+
+
+def _plain_output(out, inputs):
+    """An --out that is a new or regular file and none of the inputs (pull, combine)."""
+    import os
+    from pathlib import Path
+    if not str(out).strip():
+        raise scenes.SceneError("--out: empty file name")
+    p = Path(out)
+    if p.exists() and not p.is_file():
+        raise scenes.SceneError(f"--out {out}: exists and is not a regular file; refusing to replace it")
+    for src in inputs:
+        if p.exists() and Path(src).exists() and os.path.samefile(p, src):
+            raise scenes.SceneError(f"--out {out}: is one of the inputs; choose another output")
 
 
 def _plan(args):
@@ -125,10 +178,15 @@ def _plan(args):
           f"disk at most {table['disk_GB'].sum():.3g} GB (uncompressed bound)")
 
 
+SEED_MAX = 2**63 - 1
+TAPS_MAX = 100_000_000
+
+
 def _configuration_errors():
-    """Errors that mean the scene asks for something impossible: exit code 2."""
+    """Errors that mean the input asks for something impossible: exit code 2."""
     from analysis.store.realization import RealizationFormatError
-    errors = [scenes.SceneError, RealizationFormatError]
+    from analysis.store.catalog import CatalogError
+    errors = [scenes.SceneError, RealizationFormatError, CatalogError]
     try:
         from simcore.dem.params import DEMTimestepError
         errors.append(DEMTimestepError)
@@ -197,18 +255,55 @@ def main(argv=None):
     p.add_argument("config", help="sweep configuration YAML (e.g. config/paper_mc.yaml)")
     p.add_argument("--db", default="results/catalog.sqlite", help="use measured wall times from here when present")
     p.set_defaults(func=_plan)
-    args = parser.parse_args(argv)
+    args = parser.parse_args(argv)     # a malformed command line: argparse's usage line, exit 2
     try:
         args.func(args)
     except _configuration_errors() as exc:
-        print(f"taprelax: error: {exc}", file=sys.stderr)
+        _say("error", exc)
         return 2
-    except (RuntimeError, ValueError, FloatingPointError, OSError) as exc:
+    except KeyboardInterrupt:
+        print("taprelax: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
         from analysis.run.runner import RunFailed
-        what = "" if isinstance(exc, RunFailed) else f"{type(exc).__name__}: "
-        print(f"taprelax: run failed: {what}{exc}", file=sys.stderr)
+        from analysis.store.files import OutputBusy
+        if isinstance(exc, (RunFailed, OutputBusy)):
+            _say("run failed", exc)
+        elif isinstance(exc, MemoryError):
+            _say("run failed", f"out of memory ({exc or 'MemoryError'}): reduce n_particles, the box or the taps")
+        elif isinstance(exc, OSError):
+            name = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+            _say("run failed", f"{name}{exc.strerror or exc}")
+        else:
+            log = _log_traceback(argv)
+            _say("internal error", f"{type(exc).__name__}: {exc}"[:500]
+                 + (f" (the full traceback is in {log}; please report it)" if log else ""))
         return 1
     return 0
+
+
+def _say(kind, exc):
+    """One line on stderr: `taprelax: KIND: message` (a multi-line message joined with '; ')."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    text = lines[0] + (" " + "; ".join(lines[1:]) if len(lines) > 1 else "") if lines else type(exc).__name__
+    print(f"taprelax: {kind}: {text}", file=sys.stderr)
+
+
+def _log_traceback(argv):
+    """Write the current exception's traceback to a log file; its path (None if none could be written)."""
+    import os
+    import tempfile
+    import time
+    import traceback
+    try:
+        folder = os.environ.get("TAPRELAX_LOG_DIR") or tempfile.gettempdir()
+        fd, path = tempfile.mkstemp(prefix=f"taprelax-{time.strftime('%Y%m%dT%H%M%S')}-", suffix=".log", dir=folder)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(f"taprelax {' '.join(map(str, sys.argv[1:] if argv is None else argv))}\n\n")
+            traceback.print_exc(file=fh)
+        return path
+    except Exception:
+        return None
 
 
 if __name__ == "__main__":

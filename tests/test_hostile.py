@@ -211,3 +211,236 @@ def test_the_workflow_refuses_a_config_with_a_duplicate_sweep_name(tmp_path):
                            "--configfile", str(path)], capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode != 0 and "duplicate key 'a'" in proc.stdout + proc.stderr
     assert not (tmp_path / "results").exists()
+
+
+# --- the command line: one line naming the input, exit 2 (bad input) or 1 (failed run) ----
+
+def cli(capsys, *args):
+    """Run `taprelax ARGS` in this process: (exit code, stderr); never a traceback."""
+    from analysis.cli import main
+    try:
+        rc = main([str(a) for a in args])
+    except SystemExit as exc:            # argparse's own usage errors
+        rc = exc.code
+    out = capsys.readouterr()
+    assert "Traceback" not in out.err + out.out, out.err
+    return rc, out.err
+
+
+def snapshot(folder):
+    """{path: (size, mtime_ns)} of every file under folder: what a refused command must not change."""
+    return {p: (p.stat().st_size, p.stat().st_mtime_ns) for p in Path(folder).rglob("*") if p.is_file()}
+
+
+@pytest.fixture
+def scene(tmp_path):
+    path = tmp_path / "scene.yaml"
+    path.write_text(MC_TINY.read_text())
+    return path
+
+
+@pytest.fixture(scope="module")
+def realization_file(tmp_path_factory):
+    """A real realization of mc_tiny (tap 0 only: the pour, about a second)."""
+    from analysis.cli import main
+    out = tmp_path_factory.mktemp("real") / "r.nc"
+    assert main(["simulate", str(MC_TINY), "--taps", "0", "--out", str(out)]) == 0
+    return out
+
+
+def test_malformed_input_gives_one_line_and_exit_2_naming_it(capsys, tmp_path, scene):
+    (tmp_path / "bin.yaml").write_bytes(bytes(range(256)))
+    (tmp_path / "bomb.yaml").write_text(alias_bomb())
+    out = tmp_path / "x.nc"
+    cases = [
+        (["simulate", scene, "--set", "tap.gamma=[1,", "--out", out], "tap.gamma"),
+        (["simulate", scene, "--set", "tap.gamma=!!python/object/apply:os.system [touch X]", "--out", out], "tap.gamma"),
+        (["simulate", tmp_path / "bin.yaml", "--out", out], "bin.yaml"),
+        (["simulate", tmp_path / "bomb.yaml", "--out", out], "bomb.yaml"),
+        (["simulate", tmp_path / "none.yaml", "--out", out], "none.yaml"),
+        (["simulate", scene, "--set", "tap.gamma=.nan", "--out", out], "tap.gamma"),
+        (["simulate", scene, "--set", "material.density=.inf", "--out", out], "material"),
+        (["simulate", scene, "--set", "n_particles=1e9", "--out", out], "n_particles"),
+        (["simulate", scene, "--set", "box.lx=1e9", "--out", out], "box.lx"),
+        (["simulate", scene, "--set", "observe.bin_width=1e-12", "--out", out], "observe.bin_width"),
+        (["simulate", scene, "--set", "tap.gamma=1e20", "--out", out], "tap.gamma"),
+        (["simulate", scene, "--seed", str(10**23), "--out", out], "--seed"),
+        (["simulate", scene, "--seed", "1e23", "--out", out], "--seed"),
+        (["simulate", scene, "--out", ""], "--out"),
+        (["simulate", scene, "--out", tmp_path], "--out"),
+        (["simulate", scene, "--out", scene], "scene file"),
+        (["plan", tmp_path / "missing.yaml"], "missing.yaml"),
+        (["plan", tmp_path / "bin.yaml"], "bin.yaml"),
+        (["catalog", "--db", tmp_path / "none.sqlite"], "none.sqlite"),
+        (["catalog", "--db", scene], "scene.yaml"),
+        (["catalog", "--db", tmp_path], "directory"),
+        (["pull", "--db", tmp_path / "none.sqlite", "--sweep", "a", "--out", tmp_path / "p.nc"], "none.sqlite"),
+    ]
+    before = snapshot(tmp_path)
+    for args, word in cases:
+        rc, err = cli(capsys, *args)
+        assert rc == 2, (args, err)
+        assert err.startswith(("taprelax: error:", "usage:")) and word in err, (args, err)
+        if not err.startswith("usage:"):
+            assert len(err.strip().splitlines()) == 1, (args, err)
+    assert snapshot(tmp_path) == before            # nothing written, nothing changed, no database created
+    assert not (Path.cwd() / "X").exists()
+
+
+def test_the_device_file_is_never_replaced(capsys, scene):
+    rc, err = cli(capsys, "simulate", scene, "--taps", "0", "--out", os.devnull)
+    assert rc == 2 and "not a regular file" in err
+    assert Path(os.devnull).is_char_device()
+
+
+def test_resume_and_initial_path_on_foreign_or_truncated_files(capsys, tmp_path, scene, realization_file):
+    import xarray as xr
+    foreign = tmp_path / "foreign.nc"
+    xr.Dataset({"a": ("x", [1.0, 2.0])}).to_netcdf(foreign)
+    truncated = tmp_path / "truncated.nc"
+    truncated.write_bytes(realization_file.read_bytes()[:3000])
+    text = tmp_path / "text.nc"
+    text.write_text("not netCDF\n")
+    before = snapshot(tmp_path)
+    for path, word in ((foreign, "not a taprelax realization"), (truncated, "not a readable netCDF"),
+                       (text, "not a readable netCDF")):
+        rc, err = cli(capsys, "simulate", scene, "--taps", "1", "--out", path, "--resume")
+        assert rc == 2 and "--resume" in err and path.name in err and word in err, err
+        rc, err = cli(capsys, "simulate", scene, "--taps", "1", "--out", path)       # not --resume: not overwritten
+        assert rc == 2 and "refusing to overwrite" in err, err
+        rc, err = cli(capsys, "simulate", scene, "--taps", "1", "--set", "initial.state=file",
+                      "--set", f"initial.path={path}", "--out", tmp_path / "new.nc")
+        assert rc == 2 and "initial.path" in err, err
+    assert snapshot(tmp_path) == before
+    assert not (tmp_path / "new.nc").exists()
+
+
+def test_an_existing_realization_of_another_scene_is_not_overwritten(capsys, tmp_path, realization_file):
+    import shutil
+    out = tmp_path / "r.nc"
+    shutil.copyfile(realization_file, out)
+    before = snapshot(tmp_path)
+    rc, err = cli(capsys, "simulate", MC_TINY, "--set", "tap.gamma=0.3", "--taps", "0", "--out", out)
+    assert rc == 2 and "different scene" in err
+    assert snapshot(tmp_path) == before
+
+
+def test_the_catalog_names_an_unknown_key_and_odd_where(capsys, tmp_path, realization_file):
+    from analysis.store.catalog import Catalog
+    from analysis.config.scene import load as load_scene
+    db = tmp_path / "catalog.sqlite"
+    cat = Catalog(db)
+    cat.start(realization_file, load_scene(MC_TINY), 0, 0, sweep="s", swept=["tap.gamma"])
+    cat.complete(realization_file)
+    rc, err = cli(capsys, "catalog", "--db", db, "--where", "nokey=1")
+    assert rc == 2 and "nokey" in err and "tap.gamma" in err
+    rc, err = cli(capsys, "catalog", "--db", db, "--columns", "seed,nosuchcol")
+    assert rc == 2 and "nosuchcol" in err
+    for odd in ("gamma='0.2", "=1", "gamma", "gamma=[1,", "gamma={a: 1}", "gamma=!!binary AAAA"):
+        rc, err = cli(capsys, "catalog", "--db", db, "--where", odd)
+        assert rc == 2 and "--where" in err, (odd, err)
+    rc, err = cli(capsys, "catalog", "--db", db, "--where", "gamma=0.25", "--columns", "seed,gamma")
+    assert rc == 0
+    sqlite_other = tmp_path / "other.sqlite"
+    import sqlite3
+    with sqlite3.connect(sqlite_other) as con:
+        con.execute("CREATE TABLE t (x)")
+    before = snapshot(tmp_path)
+    rc, err = cli(capsys, "catalog", "--db", sqlite_other)
+    assert rc == 2 and "not a taprelax catalog" in err
+    rc, err = cli(capsys, "pull", "--db", db, "--sweep", "nosuch", "--out", tmp_path / "p.nc")
+    assert rc == 2 and "nosuch" in err
+    assert snapshot(tmp_path) == before
+
+
+def test_pull_names_a_realization_file_that_is_gone(capsys, tmp_path, realization_file):
+    import shutil
+    from analysis.store.catalog import Catalog
+    from analysis.config.scene import load as load_scene
+    f = tmp_path / "gone.nc"
+    shutil.copyfile(realization_file, f)
+    cat = Catalog(tmp_path / "catalog.sqlite")
+    cat.start(f, load_scene(MC_TINY), 0, 0, sweep="s", swept=["tap.gamma"])
+    cat.complete(f)
+    f.unlink()
+    rc, err = cli(capsys, "pull", "--db", tmp_path / "catalog.sqlite", "--sweep", "s", "--out", tmp_path / "p.nc")
+    assert rc == 2 and "gone" in err and "--sync" in err
+
+
+def test_a_scene_the_machine_cannot_hold_is_refused_before_allocating(capsys, tmp_path, scene, monkeypatch):
+    import psutil
+    from collections import namedtuple
+    small = namedtuple("vm", "available total")(200e6, 200e6)
+    monkeypatch.setattr(psutil, "virtual_memory", lambda: small)
+    rc, err = cli(capsys, "simulate", scene, "--taps", "0", "--out", tmp_path / "x.nc")
+    assert rc == 2 and "GB of memory" in err and "available" in err
+    assert not (tmp_path / "x.nc").exists()
+
+
+def test_an_unexpected_error_prints_one_line_and_logs_the_traceback(capsys, tmp_path, scene, monkeypatch):
+    import analysis.run.runner as runner
+    monkeypatch.setenv("TAPRELAX_LOG_DIR", str(tmp_path))
+
+    def broken(*a, **k):
+        raise TypeError("a bug")
+    monkeypatch.setattr(runner, "simulate", broken)
+    rc, err = cli(capsys, "simulate", scene, "--taps", "0", "--out", tmp_path / "x.nc")
+    assert rc == 1 and err.startswith("taprelax: internal error: TypeError: a bug") and len(err.splitlines()) == 1
+    (log,) = tmp_path.glob("taprelax-*.log")
+    assert "Traceback" in log.read_text() and "a bug" in log.read_text()
+    assert not list(tmp_path.glob(".x.nc*"))        # no lock or probe left behind
+
+
+# --- protect outputs: lock, writability, never lose a finished result ----------------------
+
+def test_a_second_run_on_the_same_output_fails_at_once(capsys, tmp_path, scene):
+    from analysis.store.files import locked
+    out = tmp_path / "r.nc"
+    with locked(out):                     # as a first run holds it while it simulates
+        rc, err = cli(capsys, "simulate", scene, "--taps", "0", "--out", out)
+    assert rc == 1 and "being written by another run" in err and str(os.getpid()) in err
+    assert not out.exists()
+    assert cli(capsys, "simulate", scene, "--taps", "0", "--out", out)[0] == 0     # the lock went with its holder
+    assert not list(tmp_path.glob(".r.nc*"))
+
+
+def test_an_unwritable_output_folder_or_attribute_is_refused_before_simulating(capsys, tmp_path, scene, monkeypatch):
+    import analysis.run.runner as runner
+    from analysis.store import realization
+    ran = []
+    monkeypatch.setattr(runner.Realization, "run", lambda self, **k: ran.append(1))
+    real_write = realization.write_realization
+
+    def refuse_probe(ds, path):
+        if ".probe." in Path(path).name:
+            raise PermissionError(13, "Permission denied", str(path))
+        return real_write(ds, path)
+    monkeypatch.setattr(realization, "write_realization", refuse_probe)
+    rc, err = cli(capsys, "simulate", scene, "--taps", "0", "--out", tmp_path / "x.nc")
+    assert rc == 2 and "cannot write" in err and not ran
+    monkeypatch.setattr(realization, "write_realization", real_write)
+    (tmp_path / "file").write_text("x")
+    rc, err = cli(capsys, "simulate", scene, "--taps", "0", "--out", tmp_path / "file" / "x.nc")
+    assert rc == 2 and "not a directory" in err and not ran
+
+
+def test_a_finished_result_whose_write_fails_is_kept_and_resume_writes_it(capsys, tmp_path, scene, monkeypatch):
+    from analysis.store import realization
+    out = tmp_path / "r.nc"
+    real_write = realization.write_realization
+
+    def disk_full(ds, path):
+        if Path(path) == out:
+            raise OSError(28, "No space left on device")
+        return real_write(ds, path)
+    monkeypatch.setattr(realization, "write_realization", disk_full)
+    rc, err = cli(capsys, "simulate", scene, "--taps", "1", "--out", out)
+    assert rc == 1 and "is kept in" in err and "--resume" in err
+    kept = Path(err.split("is kept in ")[1].split(" (")[0])
+    assert kept.is_file() and kept.parent == tmp_path / "r.nc.parts"
+    monkeypatch.setattr(realization, "write_realization", real_write)
+    rc, err = cli(capsys, "simulate", scene, "--taps", "1", "--out", out, "--resume")
+    assert rc == 0 and out.is_file() and not kept.exists()
+    import xarray as xr
+    with xr.open_dataset(out) as ds:
+        assert int(ds.attrs["taps_done"]) == 1 and ds.attrs["status"] == "complete"

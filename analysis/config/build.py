@@ -51,7 +51,10 @@ def initial_positions_from_file(path, n):
         raise SceneError(f"initial.path: file not found: {path}") from None
     except KeyError:
         raise SceneError(f"initial.path: {path} has no 'position' variable") from None
-    if pos.shape != (n, 3):
+    except (OSError, ValueError, RuntimeError) as exc:     # truncated, not netCDF, a directory
+        raise SceneError(f"initial.path: {path} is not a readable realization file ({type(exc).__name__}: "
+                         f"{str(exc)[:200]})") from None
+    if pos.ndim != 2 or pos.shape != (n, 3):
         raise SceneError(f"initial.path: {path} holds {pos.shape[0]} spheres, the scene asks for {n}")
     return pos
 
@@ -99,6 +102,8 @@ def build_mc(scene) -> mc.MCSimulation:
     positions = None
     if ini["state"] == "file":
         positions = initial_positions_from_file(ini["path"], scene["n_particles"])
+        if not np.all(np.isfinite(positions)):
+            raise SceneError(f"initial.path: {ini['path']} holds positions that are not finite numbers")
         dmin, ymin = mc.overlap_report(np.array(positions), scene["box"]["lx"], scene["box"]["lz"])
         if dmin < 1.0 - 1e-9 or ymin < 0.5 - 1e-9:
             raise SceneError(f"initial.path: {ini['path']} has overlapping spheres (closest centres "

@@ -70,9 +70,17 @@ MC_STATE_BYTES_PER_PARTICLE = 2 * 3 * 8
 DEM_STATE_BYTES_PER_PARTICLE = 2200     # positions ... tangential histories of 32 partners (mostly zeros)
 
 
+def _profile_tap_count(scene, taps):
+    """How many of taps 0..taps keep their profiles (counted, not listed: taps may be 10^8)."""
+    from analysis.store.realization import _log_grid
+    sch = scene["observe"]["profiles"]
+    until = min(int(sch["every_tap_until"]), taps)
+    extra = set(sch["taps"]) | _log_grid(int(sch["per_decade"]), top=taps)
+    return until + 1 + len({k for k in extra if until < k <= taps})
+
+
 def realization_bytes(scene, taps):
     """Upper bound of the size (bytes) of one realization file of `taps` taps."""
-    from analysis.store.realization import scheduled_profile_taps
     from analysis.config.build import profile_top
     n = scene["n_particles"]
     bins = int(math.ceil(profile_top(scene) / scene["observe"]["bin_width"]))
@@ -81,9 +89,38 @@ def realization_bytes(scene, taps):
         dr = scene["drive"]
         span = (dr["duration"] or 0.0) + max(dr["relax_time"], dr["relax_max"]) + 0.5 / dr["frequency"]
         per_tap += 2 * 8 * int(span / scene["record"]["series_interval"] + 2)
-    profiles = len(scheduled_profile_taps(scene, taps)) * (2 * bins + 16) * 4
+    profiles = _profile_tap_count(scene, taps) * (2 * bins + 16) * 4
     snapshots = len([t for t in scene["observe"]["snapshots"] if t <= taps]) * n * 3 * 8
     return (taps + 1) * per_tap + profiles + snapshots + state_bytes(scene)
+
+
+# Memory of a run: the model's arrays per sphere (MC: positions, cells, neighbour rows; DEM:
+# positions, velocities, forces, contact histories, neighbour list), a cell grid over the
+# box up to the highest a tap can throw the bed, the interpreter with numpy, numba and xarray,
+# and the realization itself about three times (the records, the dataset, the combined copy).
+MC_BYTES_PER_PARTICLE = 2_000
+DEM_BYTES_PER_PARTICLE = 10_000
+BYTES_PER_CELL = 64
+PROCESS_BYTES = 400e6
+
+
+def memory_bytes(scene, taps):
+    """Estimated peak memory (bytes) of one run of `taps` taps of a validated scene."""
+    n = scene["n_particles"]
+    area = scene["box"]["lx"] * scene["box"]["lz"]
+    start = n * math.pi / 6 / (area * scene["initial"]["fill_fraction"]) + 2.0     # the pour's tall region
+    if scene["model"] == "mc":
+        tap = scene["tap"]
+        reach = start * tap.get("lam", 1.0) + tap.get("gamma", 0.0) + tap.get("match_gamma", 0.0)
+        per = MC_BYTES_PER_PARTICLE
+    else:
+        dr = scene["drive"]
+        g = scene["gravity"] or 9.81
+        a = dr.get("amplitude_over_d") or dr.get("Gamma", 0.0) * g / (2 * math.pi * dr["frequency"]) ** 2 / scene["material"]["diameter"]
+        reach = start + 4 * a
+        per = DEM_BYTES_PER_PARTICLE
+    cells = area * (reach + 2.0)
+    return PROCESS_BYTES + per * n + BYTES_PER_CELL * cells + 3 * realization_bytes(scene, taps)
 
 
 def state_bytes(scene):

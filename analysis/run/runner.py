@@ -16,7 +16,9 @@ keeps its parts: `--resume` continues from the last one.
 An output may cover only taps first_tap..taps (a workflow segment): it then
 starts from the state at the end of `start_from`, the part before it.
 """
+import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -51,7 +53,12 @@ class Realization:
     def __init__(self, scene, seed, taps, out, first_tap=0):
         self.scene, self.seed, self.taps, self.out = scene, int(seed), int(taps), Path(out)
         self.first_tap = int(first_tap)
-        self.sim: Simulation = build_simulation(scene)
+        try:
+            self.sim: Simulation = build_simulation(scene)
+        except (ValueError, OverflowError) as exc:      # simcore's records refuse what they cannot run
+            if isinstance(exc, SceneError):
+                raise
+            raise SceneError(str(exc)) from None
         self.obs = observation_params(scene)
         self.kept_profile = realization.profile_schedule(scene)
         self.wanted_snapshots = set(scene["observe"]["snapshots"])
@@ -261,12 +268,106 @@ def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_sec
             raise RunFailed(f"{reason}{where}") from exc
         return _write_failed(r, out, reason)
     ds = r.result()
-    realization.write_realization(ds, out)
+    _write_or_keep(ds, out, r)
     _remove(r.chain, keep=out)
     _remove([Path(p) for p in supersede], keep=out)
     if pdir.is_dir() and not any(pdir.iterdir()):
         pdir.rmdir()
     return ds
+
+
+def _write_or_keep(ds, out, r):
+    """Write the finished result to `out`; if that fails, keep it where it can be written
+    (as the last part in out.parts/, which --resume picks up, else the temporary folder)
+    and say where: a finished simulation is never lost."""
+    try:
+        realization.write_realization(ds, out)
+        return
+    except Exception as exc:
+        problem = f"{type(exc).__name__}: {exc}"
+    first, last = int(ds.attrs["first_tap"]), int(ds.attrs["taps_done"])
+    places = [(parts_dir(out) / part_name(first, last), " (run the same command with --resume to write it)"),
+              (Path(tempfile.gettempdir()) / f"taprelax-kept-{os.getpid()}-{out.name}", "")]
+    for place, how in places:
+        try:
+            realization.write_realization(ds, place)
+        except Exception:
+            continue
+        r.chain = [p for p in r.chain if Path(p) != place]   # not to be removed
+        raise RunFailed(f"could not write {out} ({problem}); the finished result (taps {first}..{last}) "
+                        f"is kept in {place}{how}")
+    raise RunFailed(f"could not write {out} ({problem}), nor keep the result anywhere else")
+
+
+def check_output(out, scene, seed, taps, resume=False, scene_path=None):
+    """Refuse, before any work, an output that would destroy something or could not be
+    written: an empty name, the scene file itself, a directory or device, an existing
+    file that is not a realization of this scene (unless --resume continues it), a folder
+    that cannot be written, or attributes netCDF cannot store."""
+    if not str(out).strip():
+        raise SceneError("--out: empty file name")
+    out = Path(out)
+    if str(out).endswith(("/", os.sep)) or out.name in ("", ".", ".."):
+        raise SceneError(f"--out {out}: names a directory, not a file")
+    if scene_path is not None and out.exists() and Path(scene_path).exists() and os.path.samefile(out, scene_path):
+        raise SceneError(f"--out {out}: is the scene file itself; choose another output")
+    if out.exists():
+        if out.is_dir():
+            raise SceneError(f"--out {out}: is a directory, not a file")
+        if not out.is_file():
+            raise SceneError(f"--out {out}: exists and is not a regular file (a device, pipe or socket); "
+                             "refusing to replace it")
+        if not resume:
+            problem = _not_of_scene(out, scene)
+            if problem:
+                raise SceneError(f"--out {out}: exists and {problem}; refusing to overwrite it "
+                                 "(move it away or choose another --out)")
+    parent = out.parent
+    if parent.exists() and not parent.is_dir():
+        raise SceneError(f"--out {out}: {parent} is not a directory")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SceneError(f"--out {out}: cannot create the folder {parent} ({exc.strerror or exc})") from None
+    _probe_write(out, scene, seed, taps)
+
+
+def _not_of_scene(out, scene):
+    """Why the existing file `out` is not a realization of `scene` (any seed and taps), or None."""
+    try:
+        ds = realization.open_realization(out)
+    except RealizationFormatError as exc:
+        return str(exc).removeprefix(f"{out} ")
+    except OSError as exc:
+        return f"cannot be read ({exc})"
+    import yaml
+    try:
+        old = yaml.safe_load(ds.attrs["scene"])
+    except yaml.YAMLError:
+        return "is not a taprelax realization (its scene attribute is not YAML)"
+    if not isinstance(old, dict) or _comparable(old) != _comparable(scene):
+        return "is a realization of a different scene"
+    return None
+
+
+def _probe_write(out, scene, seed, taps):
+    """Write an empty dataset with every attribute the result will carry beside `out`:
+    the folder must be writable and netCDF must hold each attribute (a seed beyond
+    int64, a value of an odd type) before hours of simulation, not after."""
+    import numpy as np
+    n_bins = 1
+    ds = realization.build_dataset(scene, seed, [], np.zeros(n_bins), np.zeros((0, 3)), {}, {}, {}, taps)
+    probe = out.with_name(f".{out.name}.{os.getpid()}.probe.nc")
+    try:
+        realization.write_realization(ds, probe)
+    except OSError as exc:
+        raise SceneError(f"--out {out}: cannot write in {out.parent or '.'} ({exc.strerror or exc})") from None
+    except Exception as exc:
+        raise SceneError(f"--out {out}: the scene's attributes cannot be stored in netCDF "
+                         f"({type(exc).__name__}: {exc})") from None
+    finally:
+        if probe.exists():
+            probe.unlink()
 
 
 def _write_failed(r, out, reason):

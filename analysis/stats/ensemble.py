@@ -148,9 +148,14 @@ def summarize(ds: xr.Dataset, variables=("nu", "coordination", "height", "nu_glo
 
 def pull(catalog, sweep, where=None):
     """The ensemble cube of a sweep's complete realizations in the catalog."""
+    from analysis.store.catalog import CatalogError
     df = catalog.realizations(sweep=sweep, status="complete", where=where)
     if not len(df):
-        raise ValueError(f"no complete realizations of sweep '{sweep}' match {where or {}}")
+        raise CatalogError(f"no complete realizations of sweep '{sweep}' match {where or {}} in {catalog.path}")
+    missing = [p for p in df["path"] if not Path(p).is_file()]
+    if missing:
+        raise CatalogError(f"{len(missing)} realization file(s) of sweep '{sweep}' listed as complete are gone "
+                           f"(first: {missing[0]}): run `taprelax catalog --sync` and rerun the workflow")
     swept = catalog.points(df["path"])
     points = []
     for path, seed in zip(df["path"], df["seed"]):

@@ -67,12 +67,37 @@ def _json(v):
     return json.dumps({k: fix(x) for k, x in v.items()}, default=_json_default, sort_keys=True)
 
 
+class CatalogError(ValueError):
+    """A results database that is missing, not a taprelax catalog, or asked for a key it
+    does not hold; the message names the database or the key."""
+
+
 class Catalog:
-    def __init__(self, path="results/catalog.sqlite"):
+    def __init__(self, path="results/catalog.sqlite", create=True):
+        """The catalog at `path`; create=False: it must exist already (queries never
+        create an empty database, nor add tables to a foreign one)."""
         self.path = Path(path)
+        if str(path) == "" or self.path.is_dir():
+            raise CatalogError(f"results database {str(path)!r} is a directory, not an SQLite file")
+        if self.path.exists() and not self.path.is_file():
+            raise CatalogError(f"results database {path} is not a regular file")
+        if not create:
+            if not self.path.exists():
+                raise CatalogError(f"no results database at {path}")
+            try:
+                with closing(self._connect()) as db:
+                    tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+            except sqlite3.DatabaseError as exc:
+                raise CatalogError(f"results database {path} is not an SQLite database ({exc})") from None
+            if not {"realizations", "datasets"} <= tables:
+                raise CatalogError(f"{path} is an SQLite database but not a taprelax catalog (no realizations table)")
+            return
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        with closing(self._connect()) as db, db:
-            db.executescript(SCHEMA)
+        try:
+            with closing(self._connect()) as db, db:
+                db.executescript(SCHEMA)
+        except sqlite3.DatabaseError as exc:
+            raise CatalogError(f"results database {path} is not a usable SQLite database ({exc})") from None
 
     def _connect(self):
         # many jobs may write at once: wait for the lock rather than fail
@@ -161,13 +186,19 @@ class Catalog:
             elif val is not None:
                 query += f" AND {col}=?"
                 args.append(val)
-        with closing(self._connect()) as db:
-            df = pd.read_sql_query(query + " ORDER BY path", db, params=args)
+        try:
+            with closing(self._connect()) as db:
+                df = pd.read_sql_query(query + " ORDER BY path", db, params=args)
+        except (sqlite3.DatabaseError, pd.errors.DatabaseError) as exc:
+            raise CatalogError(f"results database {self.path} cannot be read ({exc})") from None
         params = [json.loads(p) for p in df["params"]] if len(df) else []
         points = [json.loads(p) for p in df["point"]] if len(df) else []
         known = sorted({k for p in params for k in p})
         keep = np.ones(len(df), dtype=bool)
         for key, want in (where or {}).items():
+            if known and _resolve(key, known) not in known:
+                raise CatalogError(f"--where {key}: no such scene key in the catalog's realizations "
+                                   f"(known: {_listing(known)})")
             key = _resolve(key, known)
             keep &= np.array([_matches(p.get(key), want) for p in params], dtype=bool)
         swept = sorted({k for p in points for k in p})
@@ -175,6 +206,9 @@ class Catalog:
             df[key.split(".")[-1] if key.split(".")[-1] not in df.columns else key] = [p.get(key) for p in params]
         for name in columns or []:
             if name not in df.columns:
+                if known and _resolve(name, known) not in known:
+                    raise CatalogError(f"--columns {name}: no such column (columns: {_listing(COLUMNS)}; "
+                                       f"scene keys: {_listing(known)})")
                 key = _resolve(name, known)
                 df[name] = [p.get(key) for p in params]
         df["path"] = [str(self._file(p)) for p in df["path"]]
@@ -194,6 +228,11 @@ class Catalog:
             df = pd.read_sql_query("SELECT * FROM datasets ORDER BY path", db)
         df["path"] = [str(self._file(p)) for p in df["path"]]
         return df
+
+
+def _listing(names, n=60):
+    names = list(names)
+    return ", ".join(names[:n]) + (f", ... ({len(names)} in all)" if len(names) > n else "")
 
 
 def _resolve(name, known):

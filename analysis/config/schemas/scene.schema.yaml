@@ -121,8 +121,8 @@ properties:
       dt: {anyOf: [{type: number, exclusiveMinimum: 0, maximum: 1}, {const: auto}], default: auto}
       steps_per_collision: {type: number, minimum: 1, maximum: 100000, default: 25, description: "dt = t_c / steps_per_collision"}
       force_dt: {type: boolean, default: false, description: "accept a dt above the stable bound"}
-      skin: {type: number, exclusiveMinimum: 0, maximum: 10, default: 0.1, description: "neighbour-list skin, in d"}
-      overlap_limit: {type: number, exclusiveMinimum: 0, default: 0.05, description: "overlap (in d) that stops a run as unstable"}
+      skin: {type: number, exclusiveMinimum: 0, maximum: 0.5, default: 0.1, description: "neighbour-list skin, in d"}
+      overlap_limit: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 0.5, default: 0.05, description: "overlap (in d) that stops a run as unstable"}
       energy_growth: {type: number, exclusiveMinimum: 0, default: 0.01, description: "growth of the undriven mechanical energy (N m g d) that stops a run"}
       check_interval: {type: integer, minimum: 1, maximum: 1.0e+12, default: 250, description: "steps between stability checks"}
   record:
