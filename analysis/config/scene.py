@@ -173,7 +173,7 @@ def apply_overrides(scene: dict, overrides) -> dict:
         key = key.strip()
         parts = key.split(".")
         if not all(_KEY.match(p) for p in parts):
-            raise SceneError(f"--set {key!r}: not a scene key (dotted names of letters, digits and _, "
+            raise SceneError(f"--set '{key}': not a scene key (dotted names of letters, digits and _, "
                              "e.g. tap.gamma)")
         try:
             value = read_yaml(text)
