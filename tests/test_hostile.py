@@ -604,3 +604,15 @@ def test_fuzz_sweep_configs_load_or_are_refused_naming_a_key(config):
                         assert part not in ("", ".", "..") and SAFE_VALUE.match(part.replace("~", "_")), pattern
         assert snapshot(tmp) == before
     assert set(os.listdir()) == cwd_before
+
+
+def test_plan_never_alters_a_foreign_database(capsys, tmp_path):
+    import sqlite3
+    db = tmp_path / "other.sqlite"
+    with sqlite3.connect(db) as con:
+        con.execute("CREATE TABLE t (x)")
+    cfg = write_config(tmp_path, sweep_of(sweep={"tap.gamma": [0.2]}))
+    before = snapshot(tmp_path)
+    rc, err = cli(capsys, "plan", cfg, "--db", db)
+    assert rc == 2 and "not a taprelax catalog" in err
+    assert snapshot(tmp_path) == before

@@ -54,7 +54,7 @@ def measured_seconds_per_tap(db, model, n):
     if not db or not Path(db).exists():
         return None
     from analysis.store.catalog import Catalog
-    df = Catalog(db).realizations(model=model, status="complete", where={"n_particles": n})
+    df = Catalog(db, create=False).realizations(model=model, status="complete", where={"n_particles": n})
     df = df[df["taps_done"] > 0]
     if not len(df):
         return None
