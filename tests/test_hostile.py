@@ -616,3 +616,19 @@ def test_plan_never_alters_a_foreign_database(capsys, tmp_path):
     rc, err = cli(capsys, "plan", cfg, "--db", db)
     assert rc == 2 and "not a taprelax catalog" in err
     assert snapshot(tmp_path) == before
+
+
+def test_supersede_never_removes_a_file_that_is_not_of_this_realization(capsys, tmp_path, scene):
+    other = tmp_path / "keep.yaml"
+    other.write_text("precious: 1\n")
+    rc, err = cli(capsys, "simulate", scene, "--taps", "0", "--out", tmp_path / "r.nc", "--supersede", other,
+                  "--supersede", scene)
+    assert rc == 0 and other.read_text() == "precious: 1\n" and scene.is_file()
+    assert "not continuing from (nor removing)" in err
+
+
+def test_initial_path_on_a_device_or_directory_is_refused(capsys, tmp_path, scene):
+    for path in (os.devnull, tmp_path):
+        rc, err = cli(capsys, "simulate", scene, "--set", "initial.state=file", "--set", f"initial.path={path}",
+                      "--out", tmp_path / "x.nc")
+        assert rc == 2 and "initial.path" in err and "not a regular file" in err

@@ -45,6 +45,9 @@ def observation_params(scene):
 
 def initial_positions_from_file(path, n):
     """Final positions (units of d) of a realization file, for initial.state = file."""
+    from pathlib import Path
+    if Path(path).exists() and not Path(path).is_file():
+        raise SceneError(f"initial.path: {path} is not a regular file (a directory or device)")
     try:
         pos = final_positions(path)
     except FileNotFoundError:

@@ -242,7 +242,14 @@ def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_sec
         problem = incompatibility(out, scene, seed, taps)
         if problem:
             raise SceneError(f"--resume: {out} {problem}")
-    candidates = ([out] if resume and out.exists() else []) + [Path(p) for p in supersede if Path(p).exists()] + saved
+    superseded = []               # only files of this realization are continued from and removed, never others
+    for p in map(Path, supersede):
+        problem = incompatibility(p, scene, seed, taps) if p.is_file() else None
+        if problem:
+            print(f"taprelax: not continuing from (nor removing) {p}: it {problem}", file=sys.stderr)
+        elif p.is_file():
+            superseded.append(p)
+    candidates = ([out] if resume and out.exists() else []) + superseded + saved
     if start_from is not None:
         upstream = realization.open_realization(start_from)
         if upstream.attrs.get("status") == "failed":
@@ -270,7 +277,7 @@ def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_sec
     ds = r.result()
     _write_or_keep(ds, out, r)
     _remove(r.chain, keep=out)
-    _remove([Path(p) for p in supersede], keep=out)
+    _remove(superseded, keep=out)
     if pdir.is_dir() and not any(pdir.iterdir()):
         pdir.rmdir()
     return ds
