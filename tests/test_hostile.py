@@ -632,3 +632,22 @@ def test_initial_path_on_a_device_or_directory_is_refused(capsys, tmp_path, scen
         rc, err = cli(capsys, "simulate", scene, "--set", "initial.state=file", "--set", f"initial.path={path}",
                       "--out", tmp_path / "x.nc")
         assert rc == 2 and "initial.path" in err and "not a regular file" in err
+
+
+def test_the_workflow_runs_a_scene_whose_path_has_spaces_and_quotes_nothing_into_a_command(tmp_path):
+    """One segment job through Snakemake's shell: the scene path with spaces, quoted."""
+    import subprocess
+    import sys
+    scene = tmp_path / "my scenes" / "tiny bed.yaml"
+    scene.parent.mkdir()
+    scene.write_text(MC_TINY.read_text())
+    cfg = {"sweeps": {"s": {"scene": "my scenes/tiny bed.yaml", "seeds": 1, "taps": 0,
+                            "sweep": {"tap.gamma": [0.2]}}}}
+    write_config(tmp_path, cfg)
+    target = "results/segments/s/gamma~0.2/seed~0/taps~0-0.nc"
+    proc = subprocess.run([sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path),
+                           "--configfile", str(tmp_path / "sweep.yaml"), "--cores", "1", target],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert (tmp_path / target).is_file()
+    assert not list((tmp_path / "results" / "segments").rglob(".*"))      # no lock or probe left behind
