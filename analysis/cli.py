@@ -60,7 +60,8 @@ def _run(args, sc, seed, taps):
     try:
         ds = simulate(sc, seed, taps, args.out, resume=args.resume, progress=progress_bar(),
                       checkpoint_seconds=args.checkpoint_seconds, first_tap=args.first_tap,
-                      start_from=args.start_from, supersede=args.supersede, record_failure=args.record_failure)
+                      start_from=args.start_from, supersede=args.supersede, record_failure=args.record_failure,
+                      supersede_older=args.supersede_older)
     except BaseException as exc:
         if cat:
             cat.failed(realization_path, f"{type(exc).__name__}: {exc}", segment=args.out)
@@ -214,6 +215,9 @@ def main(argv=None):
     p.add_argument("--start-from", metavar="PART", help="the part (segment file) ending at tap FIRST-1 whose state this continues")
     p.add_argument("--supersede", action="append", default=[], metavar="FILE",
                    help="an older, shorter file of these taps (same first tap): continued from, removed when done")
+    p.add_argument("--supersede-older", action="store_true",
+                   help="also continue from and remove the older files taps~FIRST-N.nc (N < TAPS) beside --out "
+                        "(a workflow segment whose realization was given more taps)")
     p.add_argument("--record-failure", action="store_true",
                    help="a failed run writes --out with status 'failed' and the reason, and exits 0 (the workflow's mode)")
     p.add_argument("--realization", metavar="FILE", help="the realization a segment belongs to (its catalog row)")

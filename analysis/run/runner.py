@@ -227,15 +227,27 @@ def find_chain(candidates, scene, seed, first_tap, taps):
         at = spans[best][1] + 1
 
 
+def older_segments(out, first_tap, taps):
+    """Files `taps~FIRST-N.nc` beside `out` with N < taps: the same segment of a
+    realization run before `taps` was raised (the workflow's segment names)."""
+    out, older = Path(out), []
+    for f in out.parent.glob(f"taps~{first_tap}-*.nc"):
+        last = f.name[len(f"taps~{first_tap}-"):-len(".nc")]
+        if last.isdigit() and int(last) < taps and f != out:
+            older.append(f)
+    return sorted(older)
+
+
 def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_seconds=300.0,
-             first_tap=0, start_from=None, supersede=(), record_failure=False):
+             first_tap=0, start_from=None, supersede=(), record_failure=False, supersede_older=False):
     """Run (or continue) one realization's taps first_tap..taps and write them to `out`.
 
     resume: continue from `out` and from the parts of an unfinished run in `out`.parts/
     (a different scene is an error).  start_from: the part ending at tap first_tap - 1
     whose final state this output continues (a workflow segment).  supersede: older
     files of this output (same first tap, fewer taps): continued from when they
-    match, removed once `out` is written.  record_failure: a failed run writes `out`
+    match, removed once `out` is written; supersede_older: also the older segment files
+    beside `out` (`older_segments`).  record_failure: a failed run writes `out`
     with status "failed" and its reason (and the completed taps) instead of raising.
     Returns the written dataset."""
     out = Path(out)
@@ -249,6 +261,8 @@ def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_sec
         problem = incompatibility(out, scene, seed, taps)
         if problem:
             raise SceneError(f"--resume: {out} {problem}")
+    if supersede_older:           # older segment files beside `out`: same first tap, fewer taps
+        supersede = list(supersede) + older_segments(out, first_tap, taps)
     superseded = []               # only files of this realization are continued from and removed, never others
     for p in map(Path, supersede):
         problem = incompatibility(p, scene, seed, taps) if p.is_file() else None

@@ -74,20 +74,6 @@ def previous_segment(wc):
     return [segment_file(wc.sweep, wc.point, *segs[k - 1])] if k else []
 
 
-def superseded_segments(wc):
-    """Older segment files of the same first tap and fewer taps (taps was raised since):
-    the job continues from the longest and removes them."""
-    folder = Path(segment_file(wc.sweep, wc.point, wc.first, wc.last)).parent
-    if not folder.is_dir():
-        return []
-    older = []
-    for f in folder.glob(f"taps~{wc.first}-*.nc"):
-        last = f.name[len(f"taps~{wc.first}-"):-3]
-        if last.isdigit() and int(last) < int(wc.last):
-            older.append(str(f))
-    return sorted(older)
-
-
 def realization_files(sweep):
     return [REALIZATION.format(sweep=sweep, point=p) for p in SWEEPS[sweep].scenes]
 
@@ -127,16 +113,18 @@ def all_targets():
 
 def simulate_args(wc):
     """The command-line arguments of a segment's job, every value quoted for the shell.
-    A function of the wildcards alone (not of input or output): Snakemake then records it
-    and reruns the job when it changes (a changed `set`, a new failure count)."""
+    A function of the wildcards and the config alone (not of input, output or files on
+    disk): Snakemake records it and reruns the job when it changes (a changed `set`);
+    the realization's total taps go in as a resource, so that raising `taps` reruns no
+    finished segment."""
     sw = SWEEPS[wc.sweep]
     q = shlex.quote
     args = [f"--set {q(s)}" for s in sw.sets[wc.point]]
     args += [f"--seed {int(sw.seeds[wc.point])}", f"--taps {int(wc.last)}", f"--first-tap {int(wc.first)}"]
     args += [f"--start-from {q(f)}" for f in previous_segment(wc)]
-    args += [f"--supersede {q(f)}" for f in superseded_segments(wc)]
+    args.append("--supersede-older")   # an older, shorter file of this segment: continued, then removed
     args += [f"--realization {q(REALIZATION.format(sweep=wc.sweep, point=wc.point))}",
-             f"--realization-taps {int(sw.taps)}", f"--catalog {q(CATALOG)}", f"--sweep {q(wc.sweep)}",
+             f"--catalog {q(CATALOG)}", f"--sweep {q(wc.sweep)}",
              f"--swept {q(','.join(sw.keys.values()))}", "--record-failure",
              "--resume"]   # a rerun continues from the progress a killed or failed job saved (OUT.parts/)
     return " ".join(args)

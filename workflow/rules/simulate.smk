@@ -30,8 +30,10 @@ rule simulate_mc:
         attempt=failures_of,
     resources:
         runtime=runtime_minutes,
+        realization_taps=lambda wc: SWEEPS[wc.sweep].taps,   # for the catalog; a resource, not a rerun trigger
     shell:
-        "{TAPRELAX} simulate {input.scene:q} {params.args} --out {output:q} > {log:q} 2>&1"
+        "{TAPRELAX} simulate {input.scene:q} {params.args} --realization-taps {resources.realization_taps} "
+        "--out {output:q} > {log:q} 2>&1"
 
 
 use rule simulate_mc as simulate_dem with:
