@@ -116,11 +116,9 @@ class Realization:
         positions, checkpoint = state or (self.sim.positions_in_d(), self.sim.checkpoint())
         first = self.run_from + since
         snapshots = {t: p for t, p in self.snapshots.items() if t >= first}
-        ds = realization.build_dataset(
+        return realization.build_dataset(
             self.scene, self.seed, self.records[since:], self.obs.bin_centres, positions,
             snapshots, checkpoint, self.sim.diagnostics, self.taps, first_tap=first, reason=reason)
-        ds.attrs.update({f"cost.{k}": v for k, v in realization.cost_of(ds).items()})
-        return ds
 
     def save_part(self, state=None):
         """Write the taps since the last save, and the state, as a part: constant work per

@@ -139,7 +139,7 @@ def _attr_value(v):
 
 
 def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpoint, diagnostics,
-                  taps_requested, cost=None, first_tap=0, reason=None):
+                  taps_requested, first_tap=0, reason=None):
     """Assemble a realization dataset (or a part) over taps first_tap .. first_tap + len(records) - 1.
 
     records: one dict per tap of observables, diagnostics and wall_time; the
@@ -208,9 +208,9 @@ def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpo
             continue
         attrs[key] = _attr_value(value)
     attrs.update({f"version.{k}": v for k, v in library_versions().items()})
-    if cost:
-        attrs.update({f"cost.{k}": v for k, v in cost.items()})
-    return xr.Dataset(data, coords=coords, attrs=attrs)
+    ds = xr.Dataset(data, coords=coords, attrs=attrs)
+    ds.attrs.update({f"cost.{k}": v for k, v in cost_of(ds).items()})
+    return ds
 
 
 def cost_of(ds):
