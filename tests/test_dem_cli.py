@@ -21,7 +21,7 @@ def test_a_dem_scene_writes_the_same_observables_plus_its_diagnostics(tmp_path):
                   "dem_kinetic_energy", "dem_max_overlap", "dem_sliding_fraction"]:
             assert ds[v].dims == ("tap",), v
         assert ds["n_bar"].dims == ("profile_tap", "y") and ds["position"].shape == (72, 3)
-        assert ds.attrs["model"] == "dem" and ds.attrs["material.friction"] == 0.1
+        assert ds.attrs["model"] == "dem" and ds.attrs["material__friction"] == 0.1
         assert np.all(ds["dem_max_overlap"].values[1:] < 0.01)   # taps: below 1 % of d even at K1 = 1e5
         assert ds["dem_max_overlap"].values[0] < 0.05             # the pour's impacts: below the instability limit
         assert 0.5 < ds["nu"].values[0] < 0.7

@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SMALL = str(ROOT / "config" / "scenes" / "mc_small.yaml")
 FAST = ["--set", "n_particles=144", "--set", "settle.check_interval_per_particle=350"]
 NONDETERMINISTIC_VARS = {"wall_time"}
-NONDETERMINISTIC_ATTRS = {"cost.wall_time_total", "code_version"}
+NONDETERMINISTIC_ATTRS = {"cost__wall_time_total", "code_version"}
 
 
 def run(tmp_path, name, *extra):
@@ -42,12 +42,13 @@ def test_the_file_holds_every_observable_and_diagnostic(tmp_path):
         for v in ["n_bar", "nu_profile"]:
             assert ds[v].dims == ("profile_tap", "y") and ds[v].dtype == np.float32
         assert list(ds["profile_tap"].values) == [0, 1, 2]      # every tap up to 100 by default
-        assert ds.attrs["format_version"] == 2 and ds.attrs["first_tap"] == 0
-        assert ds["position"].shape == (144, 3) and ds["position"].attrs["units"] == "d"
-        assert ds["y"].attrs["units"] == "d"
+        assert ds.attrs["format_version"] == 3 and ds.attrs["first_tap"] == 0
+        assert ds["position"].shape == (144, 3) and ds["position"].attrs["units"] == "1"
+        assert ds["y"].attrs["units"] == "1" and ds["y"].attrs["nondimensional_unit"] == "d"   # in d, not days
         assert ds.attrs["model"] == "mc" and ds.attrs["seed"] == 4 and ds.attrs["n_particles"] == 144
-        assert ds.attrs["tap.gamma"] == 0.25 and ds.attrs["status"] == "complete"
-        assert "version.numba" in ds.attrs and ds.attrs["code_version"]
+        assert ds.attrs["tap__gamma"] == 0.25 and ds.attrs["status"] == "complete"
+        assert "version__numba" in ds.attrs and ds.attrs["code_version"] and ds.attrs["Conventions"] == "CF-1.8"
+        assert ds["tap"].dtype == np.int32 and ds["mc_steps"].dtype == np.int32
         assert np.all(ds["wall_time"].values > 0)
         assert np.all(ds["n_bar"].sum("y").values + ds["n_bar_outside"].values == pytest.approx(1.0, abs=1e-6))
         assert list(ds["snapshot"].values) == [0]

@@ -218,7 +218,7 @@ def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir, t
         with xr.open_dataset(f) as ds:
             assert ds.attrs["status"] == "complete"
     with xr.open_dataset(final) as ds:
-        gamma, seed = ds.attrs["tap.gamma"], ds.attrs["seed"]
+        gamma, seed = ds.attrs["tap__gamma"], ds.attrs["seed"]
     from analysis.cli import main
     fresh = tmp_path / "fresh.nc"
     assert main(["simulate", str(workdir / "config/scenes/mc_tiny.yaml"), "--set", f"tap.gamma={gamma}",

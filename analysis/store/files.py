@@ -1,4 +1,5 @@
-"""Atomic file writes: every file taprelax writes goes through `atomic`.
+"""Atomic file writes: every file taprelax writes goes through `atomic` (netCDF files
+through `write_atomic`, which also makes them CF-1.8 files: analysis.store.cf).
 
 A file is written under a temporary name in its own folder (`.NAME.PID.tmpSUFFIX`,
 the suffix kept so that writers that look at it, like matplotlib, still do) and
@@ -29,7 +30,10 @@ def atomic(path, write):
 
 
 def write_atomic(ds, path, encoding=None):
-    """An xarray Dataset as netCDF4 (`encoding`: per-variable storage, e.g. compression)."""
+    """An xarray Dataset as a CF-1.8 netCDF4 file (`encoding`: per-variable storage, e.g.
+    compression); names, types and units are made CF-clean by analysis.store.cf.conform."""
+    from analysis.store.cf import conform
+    ds, encoding = conform(ds, encoding)
     atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding))
 
 

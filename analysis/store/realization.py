@@ -6,10 +6,13 @@ profiles and contact distributions were kept, on the schedule the scene's
 `particle`, `xyz`, and `snapshot` (taps whose positions were asked for).
 Per-tap scalars are stored at every tap; profiles only on the schedule, as
 float32 (7 significant digits, far below their statistical error of about
-1e-2 per bin); everything is chunked and compressed (zlib, shuffle).  Every
-scene parameter is an attribute named by its dotted key (`tap.gamma`), the
-full resolved scene is the attribute `scene` (YAML), and the code and library
-versions are recorded.
+1e-2 per bin); everything is chunked and compressed (zlib, shuffle).  The file
+is a CF-1.8 file (analysis.store.cf): every scene parameter is an attribute
+named by its dotted key with the dots doubled into underscores (`tap.gamma` ->
+`tap__gamma`; `cf.get(ds.attrs, "tap.gamma")` reads it), the full resolved
+scene is the attribute `scene` (YAML), lengths in sphere diameters have units
+"1" and `nondimensional_unit: "d"`, integers are int32, and the code and
+library versions are recorded.
 
 A *part* is the same format over a contiguous range of taps
 (`first_tap`..`taps_done`) that ends with the model state after its last tap:
@@ -35,11 +38,12 @@ import xarray as xr
 import yaml
 
 import analysis
+from analysis.store import cf
 from analysis.store.files import write_atomic
 from simcore.observables import MAX_CONTACTS
 
 CHECKPOINT_PREFIX = "checkpoint__"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 COMPRESSION = {"zlib": True, "complevel": 4, "shuffle": True}
 TAP_CHUNK = 4096            # taps per chunk of a per-tap variable
 
@@ -150,16 +154,16 @@ def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpo
     data = {}
     for name, (units, long_name) in {**OBSERVABLES, **diagnostics}.items():
         values = np.array([r[name] for r in records])
-        data[name] = xr.Variable("tap", values, {"units": units, "long_name": long_name})
+        data[name] = xr.Variable("tap", values, {**cf.units_attrs(units), "long_name": long_name})
     kept = [r for r in records if "nu_profile" in r]
     profile_taps = np.array([t for t, r in zip(taps, records) if "nu_profile" in r], dtype=np.int64)
     n_bins = len(y_centres)
     for name, (units, long_name) in PROFILES.items():
         values = np.array([r[name] for r in kept], dtype=np.float32).reshape(len(kept), n_bins)
-        data[name] = xr.Variable(("profile_tap", "y"), values, {"units": units, "long_name": long_name})
+        data[name] = xr.Variable(("profile_tap", "y"), values, {**cf.units_attrs(units), "long_name": long_name})
     for name, (units, long_name) in DISTRIBUTIONS.items():
         values = np.array([r[name] for r in kept], dtype=np.float32).reshape(len(kept), MAX_CONTACTS)
-        data[name] = xr.Variable(("profile_tap", "n_contacts"), values, {"units": units, "long_name": long_name})
+        data[name] = xr.Variable(("profile_tap", "n_contacts"), values, {**cf.units_attrs(units), "long_name": long_name})
     if any("series_time" in r for r in records):
         length = max(len(r.get("series_time", ())) for r in records)
 
@@ -174,12 +178,12 @@ def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpo
         data["series_nu"] = xr.Variable(("tap", "sample"), padded("series_nu"),
                                         {"units": "1", "long_name": "bulk solids fraction during the tap (NaN: padding)"})
     data["position"] = xr.Variable(("particle", "xyz"), np.asarray(positions, dtype=np.float64),
-                                   {"units": "d", "long_name": "sphere centres after the last tap (y above the floor)"})
+                                   {**cf.units_attrs("d"), "long_name": "sphere centres after the last tap (y above the floor)"})
     snap_taps = sorted(snapshots)
     if snap_taps:
         data["snapshot_position"] = xr.Variable(
             ("snapshot", "particle", "xyz"), np.array([snapshots[t] for t in snap_taps]),
-            {"units": "d", "long_name": "sphere centres at the snapshot taps"})
+            {**cf.units_attrs("d"), "long_name": "sphere centres at the snapshot taps"})
     for name, arr in checkpoint.items():
         arr = np.asarray(arr)
         dims = tuple(f"{CHECKPOINT_PREFIX}{name}_{k}" for k in range(arr.ndim))
@@ -187,7 +191,7 @@ def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpo
     coords = {
         "tap": ("tap", taps, {"long_name": "tap number (0 = initial state)"}),
         "profile_tap": ("profile_tap", profile_taps, {"long_name": "taps whose profiles are kept (observe.profiles)"}),
-        "y": ("y", np.asarray(y_centres), {"units": "d", "long_name": "height of the bin centre above the floor"}),
+        "y": ("y", np.asarray(y_centres), {**cf.units_attrs("d"), "long_name": "height of the bin centre above the floor"}),
         "n_contacts": ("n_contacts", np.arange(MAX_CONTACTS), {"long_name": "contacts per sphere (last bin: or more)"}),
         "xyz": ("xyz", np.array(["x", "y", "z"])),
     }
@@ -200,17 +204,30 @@ def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpo
              "first_tap": int(first_tap), "taps_done": last, "taps_requested": int(taps_requested),
              "status": status, "format_version": FORMAT_VERSION,
              "code_version": code_version(), "scene": yaml.safe_dump(scene, sort_keys=True),
-             "Conventions": "CF-1.10"}
+             "Conventions": cf.CONVENTIONS, "source": f"taprelax {code_version()}",
+             "history": f"written by taprelax {code_version()}", "comment": LENGTHS_COMMENT}
+    if scene["model"] == "dem":
+        attrs["sphere_diameter_m"] = float(scene["material"]["diameter"])
     if reason:
         attrs["reason"] = str(reason)
-    for key, value in flat_scene(scene).items():
-        if key in ("model", "n_particles", "seed", "taps"):
-            continue
-        attrs[key] = _attr_value(value)
-    attrs.update({f"version.{k}": v for k, v in library_versions().items()})
+    attrs.update(scene_attrs(scene))
+    attrs.update(cf.flat_attrs(library_versions(), "version"))
     ds = xr.Dataset(data, coords=coords, attrs=attrs)
-    ds.attrs.update({f"cost.{k}": v for k, v in cost_of(ds).items()})
-    return ds
+    ds.attrs.update(cf.flat_attrs(cost_of(ds), "cost"))
+    return cf.conform(ds)[0]    # as it will be on disk, so runs in memory and files read back agree
+
+
+LENGTHS_COMMENT = ("Lengths are in sphere diameters d: units '1' with nondimensional_unit 'd' (DEM: d in metres "
+                   "is sphere_diameter_m); MC energies are in m g d.  Scene parameters are the attributes named "
+                   "by their dotted keys with each dot written as two underscores (tap__gamma is tap.gamma); "
+                   "the whole scene is the attribute scene (YAML).")
+
+
+def scene_attrs(scene):
+    """{CF attribute name: value} of every scene parameter but those stored on their own
+    (model, n_particles, seed, taps): `tap.gamma` -> `tap__gamma` (analysis.store.cf)."""
+    return {cf.attr_name(key): _attr_value(value) for key, value in flat_scene(scene).items()
+            if key not in ("model", "n_particles", "seed", "taps")}
 
 
 def cost_of(ds):
@@ -259,7 +276,7 @@ def check_format(ds, path):
     if version != FORMAT_VERSION:
         raise RealizationFormatError(
             f"{path} has realization format {version}, this taprelax reads format {FORMAT_VERSION} "
-            "(profiles on a schedule, compressed): regenerate it (delete the file and rerun the "
+            "(CF-1.8 names, types and units): regenerate it (delete the file and rerun the "
             "workflow, or run `taprelax simulate` again for it)")
 
 
@@ -284,7 +301,7 @@ def combine(parts):
         if having:
             pieces.append(xr.concat(having, dim=dim, data_vars="all", coords="minimal", compat="override",
                                     join="exact", combine_attrs="override"))
-    out = xr.merge(pieces, combine_attrs="override", join="exact")
+    out = xr.merge(pieces, combine_attrs="override", join="exact", compat="no_conflicts")
     out.attrs = dict(last.attrs)
     out.attrs["first_tap"] = int(parts[0].attrs["first_tap"])
     out.attrs.pop("reason", None)
@@ -293,7 +310,7 @@ def combine(parts):
         out.attrs.update(status="failed", reason=reasons[0])
     else:
         out.attrs["status"] = "complete" if out.attrs["taps_done"] >= out.attrs["taps_requested"] else "partial"
-    out.attrs.update({f"cost.{k}": v for k, v in cost_of(out).items()})
+    out.attrs.update(cf.flat_attrs(cost_of(out), "cost"))
     return out
 
 
