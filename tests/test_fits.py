@@ -234,4 +234,5 @@ def test_the_seed_bootstrap_sees_errors_correlated_over_taps():
     assert err[1] < weighted.error("tau")   # the independent-error fit overstates the shape error here
     cube = xr.Dataset({"nu": (("gamma", "seed", "tap"), nu[None])}, coords={"gamma": [0.2], "seed": np.arange(m), "tap": TAPS})
     ds = bootstrap_dataset(cube, "gamma", n_boot=10)
-    assert ds["nu_inf_err_boot"].dims == ("gamma",) and ds["tau_err_boot"].attrs["units"] == "taps"
+    assert ds["nu_inf_err_boot"].dims == ("gamma",) and ds["tau_err_boot"].attrs["units"] == "1"
+    assert ds["tau_err_boot"].attrs["nondimensional_unit"] == "tap"     # "taps" is no UDUNITS unit

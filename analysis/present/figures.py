@@ -9,6 +9,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from analysis.stats.ensemble import point_label, swept_points  # noqa: E402
+from analysis.store.cf import attr_name  # noqa: E402
 from analysis.store.files import atomic  # noqa: E402
 
 SYMBOLS = {"gamma": "γ", "Gamma": "Γ", "lam": "λ", "match_gamma": "γ (matched)", "friction": "μ",
@@ -74,9 +75,9 @@ def fits(ds, swept, path, title):
         if "nu_last_mean" in s:
             b.errorbar(x, s["nu_last_mean"].values, yerr=s["nu_last_stderr"].values, fmt="d--", ms=4, mfc="none",
                        color=f"C{k}", label=rf"$\langle\nu\rangle$ at tap {int(ds['tap'].max())}" + tag)
-    ci = ds.attrs.get("critical_intensity.intensity")
-    if ci is not None and np.isfinite(ci) and ds.attrs.get("critical_intensity.reliable"):
-        err = ds.attrs["critical_intensity.error"]
+    ci = ds.attrs.get(attr_name("critical_intensity.intensity"))
+    if ci is not None and np.isfinite(ci) and ds.attrs.get(attr_name("critical_intensity.reliable")):
+        err = ds.attrs[attr_name("critical_intensity.error")]
         b.axvspan(ci - err, ci + err, color="red", alpha=0.15, label=f"maximum of ν∞: {ci:.3g} ± {err:.2g}")
     b.set_xlabel(f"{SYMBOLS.get(dim, dim)}{UNITS.get(dim, '')}")
     b.set_ylabel(r"$\nu_\infty$, $\nu_0$, $\langle\nu\rangle$ (±1 s.e.)")
@@ -113,7 +114,8 @@ def coordination(ds, swept, path, title):
         line = [v for v in ds.data_vars if v.startswith("coordination_line")]
         if line:
             a.plot(ds["nu_line"], ds[line[0]], "-", label=(
-                f"slope {ds.attrs.get('fit.slope', np.nan):.3g} ± {ds.attrs.get('fit.slope_err', np.nan):.2g}"))
+                f"slope {ds.attrs.get(attr_name('fit.slope'), np.nan):.3g} ± "
+                f"{ds.attrs.get(attr_name('fit.slope_err'), np.nan):.2g}"))
             a.legend(fontsize=8)
     a.set_xlabel(r"$\langle\nu\rangle$")
     a.set_ylabel(r"$\langle N_c\rangle$ (cut-off 1.05 d)")

@@ -15,6 +15,7 @@ from analysis.stats import fits as F
 from analysis.stats import intensity as I
 from analysis.stats import microstructure as M
 from analysis.stats.ensemble import point_label, summarize, swept_points
+from analysis.store.cf import attr_name
 
 SUMMARY_SUFFIXES = ("_mean", "_sigma", "_stderr")
 
@@ -90,7 +91,7 @@ def product_fits(ens, swept, n_final=None, **_):
     kww_for_inf = _kww_fit(kww)
     nu_inf = I.nu_infinity_against_intensity(summary, kww_for_inf, dim, n_final=n_final, cube=cube_of(ens))
     ds = xr.merge([summary[["nu_mean", "nu_stderr"]], kww, invlog, nu_inf], compat="override", join="outer",
-                  combine_attrs="drop")
+                  combine_attrs="override")   # keeps each variable's units and long_name; ds.attrs set below
     ds.attrs = {"title": "KWW and inverse-log fits of <nu>(n); nu_inf against intensity",
                 "intensity_dim": dim, "n_final": n_final, "model": ens.attrs.get("model", "")}
     if ds.sizes.get(dim, 0) >= 3 and dim in swept and not [d for d in swept if d != dim]:
@@ -102,7 +103,7 @@ def product_fits(ens, swept, n_final=None, **_):
         final = I.critical_intensity(ds[dim].values, last.values, summary["nu_stderr"].isel(tap=-1).values)
         for prefix, c in (("critical_intensity", crit), ("densest_after_last_tap", final)):
             for k, v in c.as_dict().items():
-                ds.attrs[f"{prefix}.{k}"] = int(v) if isinstance(v, (bool, np.bool_)) else v
+                ds.attrs[attr_name(f"{prefix}.{k}")] = int(v) if isinstance(v, (bool, np.bool_)) else v
     ds["nu_last_mean"] = summary["nu_mean"].isel(tap=-1, drop=True).assign_attrs(
         units="1", long_name=f"ensemble mean nu at the last tap ({int(summary['tap'].max())})")
     ds["nu_last_stderr"] = summary["nu_stderr"].isel(tap=-1, drop=True).assign_attrs(
@@ -122,7 +123,7 @@ def product_profiles(ens, swept, taps=None, **_):
     else:
         nbar_map = nbar_map.rename({"profile_tap": "map_tap"})
     nbar_map = nbar_map.rename({v: f"map_{v}" for v in nbar_map.data_vars})
-    ds = xr.merge([prof, nbar_map], combine_attrs="drop")
+    ds = xr.merge([prof, nbar_map], combine_attrs="override")   # variables keep units and long_name
     top = float(ens["height_mean"].max()) + 1.0 if "height_mean" in ens else None
     if top:
         ds = ds.sel(y=ds["y"] <= top)
@@ -135,11 +136,15 @@ def product_coordination(ens, swept, **_):
     points, line = M.coordination_against_nu(cube)
     dist = M.contact_distribution(cube, taps=_profile_taps(ens, [int(ens["tap"].max())]))
     dist = dist.rename({v: f"distribution_{v}" for v in dist.data_vars})
-    ds = xr.merge([points, dist], combine_attrs="drop")
+    ds = xr.merge([points, dist], combine_attrs="override")
     ds.attrs = {"title": "<N_c> against nu (weighted regression) and the contact-number distribution",
-                **{f"fit.{k}": (float(v) if np.ndim(v) == 0 else np.asarray(v))
+                **{attr_name(f"fit.{k}"): (float(v) if np.ndim(v) == 0 else np.asarray(v))
                    for k, v in line.as_dict().items() if not isinstance(v, str)}}
     return ds
+
+
+NORMAL_FIT = ("mean", "mean_err", "sigma", "sigma_err", "r_squared")
+NORMAL_UNITS = {}    # all dimensionless: neighbour numbers, fractions, counts
 
 
 def product_voronoi(ens, swept, realization_files=(), points=(), snapshot=None, floor_margin=2.0,
@@ -160,11 +165,20 @@ def product_voronoi(ens, swept, realization_files=(), points=(), snapshot=None, 
         fits_by_key[key] = fit.as_dict()
     k = np.arange(min(int(p["neighbours"].min()) for p in pieces), max(int(p["neighbours"].max()) for p in pieces) + 1)
     pieces = [p.reindex(neighbours=k, fill_value=0.0) for p in pieces]   # one support for all points
-    ds = xr.combine_by_coords(pieces, combine_attrs="drop", data_vars="all") if swept else pieces[0]
+    if swept:    # variables keep units and long_name; the first point's attributes are not the dataset's
+        ds = xr.combine_by_coords(pieces, combine_attrs="override", data_vars="all")
+        ds.attrs = {}
+        for d in swept:
+            ds[d].attrs.update(ens[d].attrs if d in ens.coords else {})
+    else:
+        ds = pieces[0]
     for name in ("mean", "mean_err", "sigma", "sigma_err", "r_squared", "sample_mean", "sample_mean_err", "n_cells"):
         values = [f[name] for f in fits_by_key.values()]
         if swept:
-            ds[f"normal_{name}"] = (swept, np.array(values).reshape([ds.sizes[d] for d in swept]))
+            ds[f"normal_{name}"] = (swept, np.array(values).reshape([ds.sizes[d] for d in swept]),
+                                    {"units": NORMAL_UNITS.get(name, "1"),
+                                     "long_name": f"{name.replace('_', ' ')} of the neighbour-number distribution"
+                                                  + (" (normal fit)" if name in NORMAL_FIT else "")})
         else:
             ds.attrs[f"normal_{name}"] = values[0]
     ds.attrs["title"] = "Voronoi neighbours and free volume of the snapshots (floor mirrored, margins excluded)"
@@ -226,4 +240,6 @@ def ensemble_dataset(cube, analyses, series=None):
                            not any(d in cube[v].dims for v in cube.data_vars)])
     summary = summarize(cube)
     parts = [cube, summary] + ([series] if series is not None and "nu_vs_time" in analyses else [])
-    return xr.merge(parts, combine_attrs="override", join="outer")
+    out = xr.merge(parts, combine_attrs="override", join="outer")
+    out.attrs["title"] = "taprelax ensemble: per-seed variables and their mean, sigma and standard error over seeds"
+    return out

@@ -8,6 +8,7 @@ from pathlib import Path
 import xarray as xr
 
 from analysis.present.kinds import KINDS
+from analysis.store import cf
 
 
 def write_report(sweeps, out, outputs, catalog=None, files=None, comparisons=None, ensembles=None):
@@ -46,8 +47,8 @@ def write_report(sweeps, out, outputs, catalog=None, files=None, comparisons=Non
         for kind in info["analyses"]:
             fig, data = outputs[name][kind]
             lines += [f"### {kind}", "", f"![{name} {kind}]({link(fig)})", "", f"Dataset: `{link(data)}`", ""]
-            with xr.open_dataset(data) as ds:
-                lines += KINDS[kind].section(ds.load(), info["swept"]) + [""]
+            ds = cf.open_dataset(data)     # text-valued swept axes back as coordinates
+            lines += KINDS[kind].section(ds, info["swept"]) + [""]
     if comparisons:
         lines += ["## Comparisons", ""]
         for name, (fig, data) in comparisons.items():

@@ -3,6 +3,7 @@ with their uncertainties, as markdown lines (registered in analysis.present.kind
 import numpy as np
 
 from analysis.stats.ensemble import point_label, swept_points
+from analysis.store.cf import dotted_attrs
 
 
 def _pm(v, e, digits=4):
@@ -53,19 +54,20 @@ def fits(ds, swept):
             f"{_pm(v['invlog_tau'], v['invlog_tau_err'], 2)} | {note} |")
     for prefix, what in (("critical_intensity", "maximum of ν∞"),
                          ("densest_after_last_tap", f"maximum of ⟨ν⟩ after the last tap ({int(ds['tap'].max())})")):
-        ci = ds.attrs.get(f"{prefix}.intensity")
+        a = dotted_attrs(ds.attrs)     # critical_intensity__error -> critical_intensity.error
+        ci = a.get(f"{prefix}.intensity")
         if ci is None:
             continue
-        if ds.attrs.get(f"{prefix}.reliable"):
-            rows.append(f"\nCritical intensity ({what}): {dim} = {_pm(ci, ds.attrs[f'{prefix}.error'], 3)}, "
-                        f"ν_max = {_pm(ds.attrs[f'{prefix}.nu_max'], ds.attrs[f'{prefix}.nu_max_err'])}")
+        if a.get(f"{prefix}.reliable"):
+            rows.append(f"\nCritical intensity ({what}): {dim} = {_pm(ci, a[f'{prefix}.error'], 3)}, "
+                        f"ν_max = {_pm(a[f'{prefix}.nu_max'], a[f'{prefix}.nu_max_err'])}")
         else:
-            rows.append(f"\nCritical intensity ({what}) not resolved: {ds.attrs.get(f'{prefix}.reason', '')}")
+            rows.append(f"\nCritical intensity ({what}) not resolved: {a.get(f'{prefix}.reason', '')}")
     return rows
 
 
 def coordination(ds, swept):
-    a = ds.attrs
+    a = dotted_attrs(ds.attrs)         # fit__slope -> fit.slope
     return [f"⟨N_c⟩ = a + b ν: slope b = {_pm(a.get('fit.slope', np.nan), a.get('fit.slope_err', np.nan), 2)}, "
             f"intercept a = {_pm(a.get('fit.intercept', np.nan), a.get('fit.intercept_err', np.nan), 2)}, "
             f"R² = {a.get('fit.r_squared', np.nan):.3f}, χ²_red = {a.get('fit.chi2_reduced', np.nan):.2f} "

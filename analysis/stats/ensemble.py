@@ -14,6 +14,8 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from analysis.store.cf import units_of
+
 STEADY_SIGMA = 1e-3
 BULKY = ("position", "snapshot_position")   # per-particle data stays in the realization files
 SERIES = ("series_time", "series_nu")        # nu against time within taps, of varying length
@@ -28,14 +30,14 @@ def _per_tap_only(ds):
 def finished(files, table):
     """(files, table rows, missing) keeping the complete realizations; missing names the
     others, one line each: "path: status: reason"."""
-    from analysis.store.realization import RealizationFormatError, open_realization
+    from analysis.store.realization import FORMAT_VERSION, RealizationFormatError, open_realization
     keep, missing = [], []
     for k, f in enumerate(files):
         try:
             with xr.open_dataset(f) as ds:
                 status, reason = ds.attrs.get("status", "unknown"), ds.attrs.get("reason", "")
-                if "format_version" not in ds.attrs:
-                    open_realization(f)
+                if int(ds.attrs.get("format_version", 1)) != FORMAT_VERSION:
+                    open_realization(f)      # raises, saying how to regenerate it
         except (OSError, RealizationFormatError) as exc:
             status, reason = "unreadable", str(exc)
         if status == "complete":
@@ -57,7 +59,10 @@ def open_cube(files, points):
         point = by_path[str(Path(ds.encoding["source"]).resolve())]
         ds = _per_tap_only(ds).drop_vars(SERIES, errors="ignore").drop_dims("sample", errors="ignore")
         ds.attrs = {k: v for k, v in ds.attrs.items() if k in ("model", "n_particles", "code_version")}
-        return ds.expand_dims({k: [v] for k, v in point.items()})
+        ds = ds.expand_dims({k: [v] for k, v in point.items()})
+        for k in point:
+            ds[k].attrs["long_name"] = "seed of the realization" if k == "seed" else f"swept scene parameter {k}"
+        return ds
 
     return xr.open_mfdataset([str(f) for f in files], preprocess=preprocess, combine="by_coords",
                              join="outer", combine_attrs="drop_conflicts", engine="netcdf4",
@@ -133,12 +138,12 @@ def summarize(ds: xr.Dataset, variables=("nu", "coordination", "height", "nu_glo
     for v in variables:
         if v not in ds:
             continue
-        units = ds[v].attrs.get("units", "1")
+        units = units_of(ds[v].attrs)
         mean, sigma, stderr = seed_statistics(ds[v])
-        out[f"{v}_mean"] = mean.assign_attrs(units=units, long_name=f"ensemble mean of {v}")
-        out[f"{v}_sigma"] = sigma.assign_attrs(units=units, long_name=f"population standard deviation of {v} over seeds")
+        out[f"{v}_mean"] = mean.assign_attrs(**units, long_name=f"ensemble mean of {v}")
+        out[f"{v}_sigma"] = sigma.assign_attrs(**units, long_name=f"population standard deviation of {v} over seeds")
         out[f"{v}_stderr"] = stderr.assign_attrs(
-            units=units, long_name=f"standard error of the mean of {v}")
+            **units, long_name=f"standard error of the mean of {v}")
     out["n_realizations"] = ds["nu"].count("seed").assign_attrs(long_name="realizations with this tap")
     out["steady"] = (out["nu_sigma"] < STEADY_SIGMA).assign_attrs(
         long_name=f"steady-state test: sigma(nu) < {STEADY_SIGMA}")

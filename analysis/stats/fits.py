@@ -53,6 +53,7 @@ import xarray as xr
 from scipy.optimize import curve_fit, minimize_scalar
 
 from analysis.stats.ensemble import standard_error
+from analysis.store.cf import units_attrs
 
 MODELS = ("kww", "inverse_log")
 PARAMS = {"kww": ("nu_inf", "tau", "beta"), "inverse_log": ("nu_inf", "B", "tau")}
@@ -417,9 +418,9 @@ def fit_dataset(summary: xr.Dataset, dim, model="kww", variable="nu", **kw):
     ds = xr.Dataset(coords=coords)
     for name in names:
         units, long_name = PARAM_ATTRS[name]
-        ds[name] = (others, out[name], {"units": units, "long_name": long_name})
+        ds[name] = (others, out[name], {**units_attrs(units), "long_name": long_name})
         ds[f"{name}_err"] = (others, out[f"{name}_err"],
-                             {"units": units, "long_name": f"standard error of {long_name}"})
+                             {**units_attrs(units), "long_name": f"standard error of {long_name}"})
     u, ln = PARAM_ATTRS["nu0"]
     ds["nu0"] = (others, extra["nu0"], {"units": u, "long_name": ln})
     ds["nu0_err"] = (others, extra["nu0_err"], {"units": u, "long_name": "standard error of nu_0"})
@@ -509,7 +510,7 @@ def bootstrap_dataset(cube: xr.Dataset, dim, model="kww", n_boot=100, seed=0, va
     for j, name in enumerate(names):
         units, long_name = PARAM_ATTRS[name]
         ds[f"{name}_err_boot"] = (others, errs[..., j],
-                                  {"units": units, "long_name": f"bootstrap (over seeds) standard error of {long_name}"})
+                                  {**units_attrs(units), "long_name": f"bootstrap (over seeds) standard error of {long_name}"})
     ds["identifiable_fraction"] = (others, frac, {"units": "1", "long_name": "fraction of bootstrap fits that were identifiable"})
     ds.attrs.update({"model": model, "n_boot": int(n_boot), "method": "bootstrap over seeds, refit of the ensemble means"})
     return ds

@@ -16,6 +16,7 @@ import xarray as xr
 from scipy.optimize import minimize_scalar
 
 from analysis.stats.ensemble import seed_statistics
+from analysis.store.cf import units_attrs, units_of
 
 PROFILE_ATTRS = {
     "nu_profile": ("1", "solids fraction in the bin"),
@@ -34,12 +35,13 @@ def _stats_dataset(cube, variables, attrs_table, taps=None):
     sel = cube if taps is None else cube.sel({dim: list(np.atleast_1d(taps))})
     out = xr.Dataset()
     for v in variables:
-        units, long_name = attrs_table.get(v, (cube[v].attrs.get("units", "1"), cube[v].attrs.get("long_name", v)))
+        units, long_name = attrs_table.get(v, (units_of(cube[v].attrs), cube[v].attrs.get("long_name", v)))
+        units = units_attrs(units) if isinstance(units, str) else units
         mean, sigma, se = seed_statistics(sel[v])
         m = int(sel.sizes["seed"])
-        out[f"{v}_mean"] = mean.assign_attrs(units=units, long_name=f"ensemble mean over {m} seeds of: {long_name}")
-        out[f"{v}_sigma"] = sigma.assign_attrs(units=units, long_name=f"population standard deviation over seeds of {v}")
-        out[f"{v}_stderr"] = se.assign_attrs(units=units, long_name=f"standard error of the ensemble mean of {v}")
+        out[f"{v}_mean"] = mean.assign_attrs(**units, long_name=f"ensemble mean over {m} seeds of: {long_name}")
+        out[f"{v}_sigma"] = sigma.assign_attrs(**units, long_name=f"population standard deviation over seeds of {v}")
+        out[f"{v}_stderr"] = se.assign_attrs(**units, long_name=f"standard error of the ensemble mean of {v}")
     out.attrs["n_seeds"] = int(sel.sizes["seed"])
     return _with_coord_attrs(out)
 
@@ -50,7 +52,8 @@ def _with_coord_attrs(ds):
                 "n_contacts": ("1", "contacts per sphere (last bin: or more)")}
     for c, (units, long_name) in defaults.items():
         if c in ds.coords:
-            ds[c].attrs.setdefault("units", units)
+            if "units" not in ds[c].attrs:
+                ds[c].attrs.update(units_attrs(units))
             ds[c].attrs.setdefault("long_name", long_name)
     for c in ds.coords:
         ds[c].attrs.setdefault("units", "1")

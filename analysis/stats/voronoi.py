@@ -29,6 +29,7 @@ import numpy as np
 import xarray as xr
 from scipy.optimize import curve_fit
 
+from analysis.store.cf import attr_name, dotted_attrs, units_attrs
 from simcore.observables import SPHERE_VOLUME, free_surface_height
 
 
@@ -93,15 +94,15 @@ def bed_cells(positions, lx, lz, floor_margin=2.0, surface_margin=2.0, criterion
     ds = xr.Dataset(
         {"neighbours": (p, neighbours, {"units": "1", "long_name": "Voronoi neighbours (faces shared with spheres)"}),
          "wall_faces": (p, walls, {"units": "1", "long_name": "cell faces on the floor or the top plane"}),
-         "volume": (p, volume, {"units": "d^3", "long_name": "Voronoi cell volume"}),
-         "free_volume": (p, volume - SPHERE_VOLUME, {"units": "d^3", "long_name": "free volume (cell volume - pi d^3/6)"}),
-         "y": (p, pos[:, 1], {"units": "d", "long_name": "centre height above the floor"}),
-         "y_cell_min": (p, ymin, {"units": "d", "long_name": "lowest vertex of the cell"}),
-         "y_cell_max": (p, ymax, {"units": "d", "long_name": "highest vertex of the cell"}),
+         "volume": (p, volume, {**units_attrs("d^3"), "long_name": "Voronoi cell volume"}),
+         "free_volume": (p, volume - SPHERE_VOLUME, {**units_attrs("d^3"), "long_name": "free volume (cell volume - pi d^3/6)"}),
+         "y": (p, pos[:, 1], {**units_attrs("d"), "long_name": "centre height above the floor"}),
+         "y_cell_min": (p, ymin, {**units_attrs("d"), "long_name": "lowest vertex of the cell"}),
+         "y_cell_max": (p, ymax, {**units_attrs("d"), "long_name": "highest vertex of the cell"}),
          "included": (p, included, {"units": "1", "long_name": "cell clear of the floor and free-surface margins"})},
         coords={"particle": np.arange(n)},
         attrs={"free_surface_height": h, "floor_margin": floor_margin, "surface_margin": surface_margin,
-               "criterion": criterion, "top": top, "box.lx": lx, "box.lz": lz, "min_face_area": min_face_area,
+               "criterion": criterion, "top": top, attr_name("box.lx"): lx, attr_name("box.lz"): lz, "min_face_area": min_face_area,
                "method": "freud.locality.Voronoi, floor by mirror images (x, -y, z), box 2H periodic in y"})
     return ds
 
@@ -109,7 +110,8 @@ def bed_cells(positions, lx, lz, floor_margin=2.0, surface_margin=2.0, criterion
 def snapshot_cells(realization: xr.Dataset, snapshot=None, **kw):
     """`bed_cells` of one snapshot of a realization file (`snapshot` = tap number; default:
     the first snapshot; without snapshots, the final positions)."""
-    lx, lz = float(realization.attrs["box.lx"]), float(realization.attrs["box.lz"])
+    scene = dotted_attrs(realization.attrs)
+    lx, lz = float(scene["box.lx"]), float(scene["box.lz"])
     if "snapshot_position" in realization:
         tap = int(realization["snapshot"].values[0]) if snapshot is None else int(snapshot)
         pos = realization["snapshot_position"].sel(snapshot=tap).values
@@ -201,13 +203,13 @@ def distributions(cells, free_volume_bins=None):
                               {"units": "1", "long_name": "counting error sqrt(count)/cells"}),
          "p_neighbours_normal": ("neighbours", _gauss(k, mu, sig),
                                  {"units": "1", "long_name": "fitted normal distribution"}),
-         "free_volume_density": ("free_volume", dens, {"units": "d^-3", "long_name": "probability density of the free volume"}),
+         "free_volume_density": ("free_volume", dens, {**units_attrs("d^-3"), "long_name": "probability density of the free volume"}),
          "free_volume_density_err": ("free_volume", np.sqrt(np.maximum(cnt, 1)) / (m * width),
-                                     {"units": "d^-3", "long_name": "counting error"})},
+                                     {**units_attrs("d^-3"), "long_name": "counting error"})},
         coords={"neighbours": ("neighbours", k, {"units": "1", "long_name": "Voronoi neighbours per sphere"}),
                 "free_volume": ("free_volume", 0.5 * (edges[1:] + edges[:-1]),
-                                {"units": "d^3", "long_name": "free volume (cell volume - pi d^3/6), bin centre"}),
-                "free_volume_edge": ("free_volume_edge", edges, {"units": "d^3", "long_name": "free-volume bin edges"})},
+                                {**units_attrs("d^3"), "long_name": "free volume (cell volume - pi d^3/6), bin centre"}),
+                "free_volume_edge": ("free_volume_edge", edges, {**units_attrs("d^3"), "long_name": "free-volume bin edges"})},
         attrs={"n_cells": m, "normal_mean": mu, "normal_mean_err": mu_err, "normal_sigma": sig,
                "normal_sigma_err": sig_err, "normal_r_squared": r2, "sample_mean": fit.sample_mean,
                "sample_mean_err": fit.sample_mean_err, "sample_sigma": s, "sample_sigma_err": fit.sample_sigma_err,

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.store.cf import dotted_key
 from analysis.store.realization import code_version, flat_scene
 
 SCHEMA = """
@@ -236,7 +237,9 @@ def _listing(names, n=60):
 
 
 def _resolve(name, known):
-    """A scene key by its full dotted name or, when unambiguous, by its last part (gamma -> tap.gamma)."""
+    """A scene key by its full dotted name, by the name of its attribute in the files
+    (tap__gamma, analysis.store.cf) or, when unambiguous, by its last part (gamma -> tap.gamma)."""
+    name = dotted_key(name)
     if name in known or not known:
         return name
     matches = [k for k in known if k.split(".")[-1] == name]

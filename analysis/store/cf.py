@@ -12,7 +12,8 @@ ensemble cubes, `pull` exports, figure datasets): the one place the conventions 
   gram day), so a quantity measured in d is stored dimensionless, `units: "1"`, with the
   attribute `nondimensional_unit` naming what it is a multiple of: "d" (the sphere
   diameter; DEM files give it in metres as the global `sphere_diameter_m`), "d^2", "d^3",
-  "d^-3" or "m g d" (the MC energy unit).  `units_attrs` maps the unit names the code
+  "d^-3" or "m g d" (the MC energy unit); a relaxation time in taps has nondimensional_unit
+  "tap".  `units_attrs` maps the unit names the code
   uses to these attributes, and `conform` applies it to any variable still labelled "d".
 - Types.  CF-1.8 (netCDF classic types) has no 64-bit or unsigned integers.  Integer
   variables are stored as int32 when their values fit (taps <= 10^8, counts of spheres or
@@ -37,7 +38,7 @@ LABEL_SUFFIX = "_label"
 
 # unit names used in the code -> the nondimensional_unit they become (units "1")
 NONDIMENSIONAL = {"d": "d", "d^2": "d^2", "d^3": "d^3", "d^-3": "d^-3", "m g d": "m g d",
-                  "1/d^3": "d^-3", "d3": "d^3"}
+                  "taps": "tap"}
 
 
 def attr_name(key):

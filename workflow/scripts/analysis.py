@@ -2,15 +2,13 @@ import sys
 
 sys.stderr = open(snakemake.log[0], "w")
 
-import xarray as xr
-
+from analysis.store import cf
 from analysis.store.catalog import Catalog
 from analysis.present.kinds import draw, product
 from analysis.store.files import write_atomic
 
 kind, sweep = snakemake.wildcards.kind, snakemake.wildcards.sweep
-with xr.open_dataset(snakemake.input.ensemble) as ens:
-    ens = ens.load()
+ens = cf.open_dataset(snakemake.input.ensemble)   # text-valued swept axes back as coordinates
 files, points = list(snakemake.input.realizations), snakemake.params.points
 if files:   # the realizations that finished (the ensemble names the others)
     import pandas as pd

@@ -2,8 +2,7 @@ import sys
 
 sys.stderr = open(snakemake.log[0], "w")
 
-import xarray as xr
-
+from analysis.store import cf
 from analysis.store.catalog import Catalog
 from analysis.present.figures import comparison as draw_comparison
 from analysis.present.products import comparison
@@ -11,8 +10,7 @@ from analysis.store.files import write_atomic
 
 datasets = {}
 for name, path in zip(snakemake.params.sweeps, snakemake.input):
-    with xr.open_dataset(path) as ds:
-        datasets[name] = ds.load()
+    datasets[name] = cf.open_dataset(path)   # text-valued swept axes back as coordinates
 ds = comparison(datasets, snakemake.params.swept)
 ds.attrs.update(comparison=snakemake.wildcards.name, sweeps=", ".join(snakemake.params.sweeps))
 write_atomic(ds, snakemake.output.dataset)
