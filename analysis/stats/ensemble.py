@@ -64,9 +64,11 @@ def open_cube(files, points):
             ds[k].attrs["long_name"] = "seed of the realization" if k == "seed" else f"swept scene parameter {k}"
         return ds
 
-    return xr.open_mfdataset([str(f) for f in files], preprocess=preprocess, combine="by_coords",
-                             join="outer", combine_attrs="drop_conflicts", engine="netcdf4",
-                             data_vars="all", coords="minimal", compat="override")
+    ds = xr.open_mfdataset([str(f) for f in files], preprocess=preprocess, combine="by_coords",
+                           join="outer", combine_attrs="drop_conflicts", engine="netcdf4",
+                           data_vars="all", coords="minimal", compat="override")
+    ds.attrs["title"] = "taprelax ensemble cube: per-tap variables of realizations over swept parameters and seeds"
+    return ds
 
 
 def series_cube(files, points):
