@@ -59,10 +59,7 @@ def open_cube(files, points):
         point = by_path[str(Path(ds.encoding["source"]).resolve())]
         ds = _per_tap_only(ds).drop_vars(SERIES, errors="ignore").drop_dims("sample", errors="ignore")
         ds.attrs = {k: v for k, v in ds.attrs.items() if k in ("model", "n_particles", "code_version")}
-        ds = ds.expand_dims({k: [v] for k, v in point.items()})
-        for k in point:
-            ds[k].attrs["long_name"] = "seed of the realization" if k == "seed" else f"swept scene parameter {k}"
-        return ds
+        return _name_points(ds.expand_dims({k: [v] for k, v in point.items()}), point)
 
     ds = xr.open_mfdataset([str(f) for f in files], preprocess=preprocess, combine="by_coords",
                            join="outer", combine_attrs="drop_conflicts", engine="netcdf4",
@@ -82,7 +79,16 @@ def series_cube(files, points):
     length = max(p.sizes["sample"] for p in pieces)
     padded = [p.pad(sample=(0, length - p.sizes["sample"])).assign_coords(sample=np.arange(length))
               .expand_dims({k: [v] for k, v in point.items()}) for p, point in zip(pieces, points)]
-    return xr.combine_by_coords(padded, combine_attrs="drop_conflicts")
+    out = xr.combine_by_coords(padded, combine_attrs="drop_conflicts")
+    out["sample"].attrs.update(units="1", long_name="sample of nu within the tap (series_time gives its time)")
+    return _name_points(out, points[0] if points else {})
+
+
+def _name_points(ds, point):
+    """The swept coordinates and `seed` with long names (CF: every variable has one)."""
+    for k in point:
+        ds[k].attrs["long_name"] = "seed of the realization" if k == "seed" else f"swept scene parameter {k}"
+    return ds
 
 
 def records(params):
