@@ -13,6 +13,7 @@ import pytest
 import xarray as xr
 import yaml
 
+from analysis.store import cf
 from analysis.store.catalog import Catalog
 from test_realization import assert_same_realization
 
@@ -76,9 +77,9 @@ def test_full_run_then_nothing_to_do(workdir):
             with xr.open_dataset(workdir / f"results/datasets/{sweep}_{kind}.nc") as ds:
                 assert ds.attrs["analysis"] == kind and len(ds.data_vars) > 0
             assert f"figures/{sweep}_{kind}.png" in (workdir / "results/report.md").read_text()
-    with xr.open_dataset(workdir / "results/datasets/compare_lift_vs_dilation.nc") as ds:
-        assert ds.sizes["curve"] == 3          # two lift intensities and one matched dilation
-        assert any("match_gamma" in str(c) for c in ds["curve"].values)
+    ds = cf.open_dataset(workdir / "results/datasets/compare_lift_vs_dilation.nc")   # curve: text labels
+    assert ds.sizes["curve"] == 3          # two lift intensities and one matched dilation
+    assert any("match_gamma" in str(c) for c in ds["curve"].values)
     assert (workdir / "results/figures/compare_lift_vs_dilation.png").exists()
     with xr.open_dataset(workdir / "results/datasets/smoke_dem_portrait.nc") as ds:
         assert set(ds["improvement"].dims) == {"Gamma", "frequency"}
@@ -106,6 +107,7 @@ def test_catalog_lists_what_was_run(workdir):
     assert len(cat.realizations(where={"gamma": 0.2})) == 2
     assert len(cat.realizations(model="dem", where={"drive.Gamma": 2})) == 4   # "all DEM runs with Gamma = 2"
     assert set(cat.realizations(where={"tap.gamma": 0.4})["seed"]) == {0, 1}
+    assert set(cat.realizations(where={"tap__gamma": 0.4})["seed"]) == {0, 1}   # as the files spell it
     assert all(len(c) == 64 for c in df["checksum"])
     assert cat.sync() == 0
 

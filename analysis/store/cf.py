@@ -161,7 +161,7 @@ def conform(ds, encoding=None, history=None):
                 attrs["comment"] = f"{attrs['comment']}; {note}" if attrs.get("comment") else note
             var = xr.Variable(var.dims, values.astype(dtype), encoding=var.encoding)
         var.attrs = attrs
-        var.encoding.pop("dtype", None)
+        var.encoding = {k: v for k, v in var.encoding.items() if k != "dtype"}   # a copy: the input keeps its own
         if name in encoding:
             encoding[name].pop("dtype", None)
         if name in ds.coords:
