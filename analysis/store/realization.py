@@ -218,9 +218,9 @@ def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpo
 
 
 LENGTHS_COMMENT = ("Lengths are in sphere diameters d: units '1' with nondimensional_unit 'd' (DEM: d in metres "
-                   "is sphere_diameter_m); MC energies are in m g d.  Scene parameters are the attributes named "
-                   "by their dotted keys with each dot written as two underscores (tap__gamma is tap.gamma); "
-                   "the whole scene is the attribute scene (YAML).")
+                   "is sphere_diameter_m); potential energies are in m g d (nondimensional_unit 'm g d').  "
+                   "Scene parameters are the attributes named by their dotted keys with each dot written as two "
+                   "underscores (tap__gamma is tap.gamma); the whole scene is the attribute scene (YAML).")
 
 
 def scene_attrs(scene):
