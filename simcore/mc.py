@@ -408,6 +408,13 @@ def tap_dilation(pos, lam):
     pos[:, 1] = 0.5 + lam * (pos[:, 1] - 0.5)
 
 
+def lift_energy(y_before, y_after):
+    """Potential-energy increase per sphere of a tap, Delta U / (N m g d) = <y' - y>, from
+    the heights (in d) before and after it: gamma for a lift by gamma (to rounding),
+    (lam - 1) <y - 1/2> for a dilation, which shrinks as the bed compacts."""
+    return float(np.mean(np.asarray(y_after) - np.asarray(y_before)))
+
+
 def dilation_matching_lift(pos, gamma):
     """The lam whose dilation raises the potential energy as much as a lift by gamma.
 
@@ -460,6 +467,8 @@ class MCSimulation:
         "mc_checks": ("1", "convergence checks made in the settle"),
         "mc_budget_hit": ("1", "1 if the settle stopped at its step budget, unconverged"),
         "mc_lambda": ("1", "dilation factor applied by the tap"),
+        "mc_lift_energy": ("1", "potential-energy increase per sphere by the tap's lift or dilation, "
+                                "Delta U / (N m g d) = <y after - y before> (a lift by gamma d: gamma)"),
     }
 
     def __init__(self, n, obs: ObservationParams, settle: SettleParams, tap: TapParams, initial: InitialParams):
@@ -482,7 +491,8 @@ class MCSimulation:
     @staticmethod
     def _diag(res: SettleResult, lam=math.nan):
         return {"mc_steps": res.steps, "mc_acceptance": res.acceptance, "mc_delta": res.delta,
-                "mc_checks": res.checks, "mc_budget_hit": int(res.budget_hit), "mc_lambda": lam}
+                "mc_checks": res.checks, "mc_budget_hit": int(res.budget_hit), "mc_lambda": lam,
+                "mc_lift_energy": math.nan}
 
     def prepare(self, rng):
         ini = self.initial
@@ -509,14 +519,17 @@ class MCSimulation:
         return diag
 
     def tap(self, k, rng):
+        before = self.pos[:, 1].copy()
         if self.tap_params.mode == "lift":
             tap_lift(self.pos, self.tap_params.gamma)
             lam = math.nan
         else:
             tap_dilation(self.pos, self.lam)
             lam = self.lam
+        energy = lift_energy(before, self.pos[:, 1])
         diag = self._settle(rng)
         diag["mc_lambda"] = lam
+        diag["mc_lift_energy"] = energy
         return diag
 
     def positions_in_d(self):

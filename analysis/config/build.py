@@ -7,8 +7,9 @@ which follow `simcore.Simulation`.  The scene must have been validated
 its own and indexes the scene directly.
 
 DEM: the box lengths are in units of d, everything else in SI.  The drive gives
-exactly one of `amplitude_over_d` and `Gamma`; the other follows from
-Gamma = a (2 pi f)^2 / g.
+exactly one of `amplitude_over_d`, `Gamma` and `epsilon`; the others follow from
+Gamma = A (2 pi f)^2 / g and epsilon = 1 + (A 2 pi f)^2 / (2 g h) (docs/MODELS.md,
+"Tap intensity").
 """
 import math
 
@@ -129,16 +130,22 @@ def _material(m):
 
 
 def _drive(dr, diameter, g):
+    """The Drive of a validated drive section: A from amplitude_over_d or Gamma here, or
+    (epsilon) at run time from the bed before the first tap.  A tap's duration is
+    already in its frequency (f = 1/(2 duration), analysis.config.scene)."""
     f = float(dr["frequency"])
+    eps = None
     if dr.get("amplitude_over_d") is not None:
         a = float(dr["amplitude_over_d"]) * diameter
-    else:
+    elif dr.get("Gamma") is not None:
         a = Drive.amplitude_from_gamma(float(dr["Gamma"]), f, g)
+    else:
+        a, eps = None, float(dr["epsilon"])
     thr = dr["relax_ke_threshold"]
     return Drive(mode=dr["mode"], frequency=f, amplitude=a, duration=dr["duration"],
                  relax_time=float(dr["relax_time"]),
                  relax_ke_threshold=None if thr is None else float(thr),
-                 relax_max=float(dr["relax_max"]))
+                 relax_max=float(dr["relax_max"]), epsilon=eps)
 
 
 def _integrator(ig):

@@ -210,13 +210,33 @@ def validate(scene: dict) -> dict:
     if bad:
         raise SceneError("invalid scene:\n" + "\n".join(bad)
                          + ("\n  (only settle.beta may be .inf)" if any(k.startswith("  settle.beta") for k in bad) else ""))
+    given_drive = dict(scene.get("drive") or {}) if isinstance(scene.get("drive"), dict) else {}
     errors = sorted(_validator_with_defaults().iter_errors(scene), key=lambda e: list(e.absolute_path))
     if errors:
         lines = [f"  {_key_of(e)}: {e.message}" for e in errors]
         raise SceneError("invalid scene:\n" + "\n".join(lines))
     _as_integers(scene, _schema())
     _check_semantics(scene)
+    if model == "dem":
+        _tap_timescale(scene["drive"], given_drive)
     return scene
+
+
+DRIVE_INTENSITY = ("amplitude_over_d", "Gamma", "epsilon")    # a drive gives exactly one of them
+
+
+def _tap_timescale(drive, given):
+    """A tap is one half-sine pulse: its duration tau and frequency f are one quantity,
+    f = 1/(2 tau).  drive.duration given for a tap sets drive.frequency (both given
+    must agree); without it, duration stays null, meaning 1/(2f)."""
+    if drive["mode"] != "tap" or drive.get("duration") is None:
+        return
+    tau = drive["duration"]
+    f = 0.5 / tau
+    if given.get("frequency") is not None and not math.isclose(given["frequency"], f, rel_tol=1e-9):
+        raise SceneError(f"drive: over-determined: drive.frequency = {given['frequency']:g} Hz and drive.duration = "
+                         f"{tau:g} s (a half-sine tap of duration tau has f = 1/(2 tau) = {f:g} Hz); give one of them")
+    drive["frequency"] = f
 
 
 ALLOWED_NON_FINITE = {("settle.beta", math.inf)}   # beta = .inf: only moves that do not raise a sphere
@@ -307,8 +327,13 @@ def _check_semantics(scene):
                 raise SceneError(f"pour.{key}: DEM only")
     else:
         drv = scene["drive"]
-        if ("amplitude_over_d" in drv) == ("Gamma" in drv):
-            raise SceneError("drive: give exactly one of drive.amplitude_over_d and drive.Gamma")
+        given = [f"drive.{k}" for k in DRIVE_INTENSITY if k in drv]
+        if len(given) != 1:
+            raise SceneError("drive: give exactly one of drive.amplitude_over_d, drive.Gamma and drive.epsilon"
+                             + (f" (over-determined: {' and '.join(given)})" if given else ""))
+        if "epsilon" in drv and scene["gravity"] <= 0:
+            raise SceneError(f"gravity: {scene['gravity']}: a drive given by drive.epsilon = 1 + (A omega)^2 / (2 g h) "
+                             "needs gravity > 0 (give drive.amplitude_over_d instead)")
         if drv["mode"] == "vibration" and drv.get("duration") is None:
             raise SceneError("drive.duration: required for drive.mode 'vibration'")
         if "delta0" in scene["pour"]:

@@ -116,7 +116,12 @@ def memory_bytes(scene, taps):
     else:
         dr = scene["drive"]
         g = scene["gravity"] or 9.81
-        a = dr.get("amplitude_over_d") or dr.get("Gamma", 0.0) * g / (2 * math.pi * dr["frequency"]) ** 2 / scene["material"]["diameter"]
+        omega = 2 * math.pi * dr["frequency"]
+        if "epsilon" in dr:     # A from the bed height, here the height of a bed at solids fraction 0.55
+            h = n * math.pi / 6 / (area * 0.55) * scene["material"]["diameter"]
+            a = math.sqrt(2 * g * h * (dr["epsilon"] - 1.0)) / omega / scene["material"]["diameter"]
+        else:
+            a = dr.get("amplitude_over_d") or dr.get("Gamma", 0.0) * g / omega ** 2 / scene["material"]["diameter"]
         reach = start + 4 * a
         per = DEM_BYTES_PER_PARTICLE
     cells = area * (reach + 2.0)

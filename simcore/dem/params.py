@@ -91,40 +91,75 @@ class Integrator:
 
 @dataclass(frozen=True)
 class Drive:
-    """Floor motion of every tap: y_floor = a sin(2 pi f t) for 0 <= t <= t_motion, then 0."""
+    """Floor motion of every tap: y_floor = A sin(omega t) for 0 <= t <= t_motion, then 0,
+    omega = 2 pi f.
+
+    A tap is one half-sine pulse: its duration tau and its frequency are one quantity,
+    tau = 1/(2f), omega = pi/tau (a scene may give either; analysis.config.scene
+    derives the other).  The intensity measures of a pulse (docs/MODELS.md, "Tap
+    intensity"): Gamma = A omega^2 / g (its peak acceleration over g), A/d, and
+    epsilon = 1 + (A omega)^2 / (2 g h) (Gago, Maza & Pugnaloni 2015), h the bed height.
+    The amplitude is given (`amplitude`, m), or, with `epsilon`, found at run time from
+    the height of the bed before the first tap (`amplitude_from_epsilon`) and then kept
+    for every tap."""
     mode: str = "tap"                        # tap: one half-sine; vibration: for `duration`
     frequency: float = 7.5                   # Hz
-    amplitude: float = 0.4413 * 0.02         # m
+    amplitude: Optional[float] = 0.4413 * 0.02   # m; None when given by epsilon
     duration: Optional[float] = None         # s, vibration only
     relax_time: float = 0.5                  # s, fixed relaxation after the motion ...
     relax_ke_threshold: Optional[float] = None   # ... or end early below this KE per particle (J)
     relax_max: float = 2.0                   # s, cap of an early-ending relaxation
+    epsilon: Optional[float] = None          # 1 + (A omega)^2 / (2 g h): the amplitude follows from h at tap 1
 
     def __post_init__(self):
         if self.mode not in ("tap", "vibration"):
             raise ValueError(f"drive.mode must be 'tap' or 'vibration', got {self.mode!r}")
         if not self.frequency > 0.0:
             raise ValueError(f"drive.frequency must be positive, got {self.frequency}")
-        if not self.amplitude >= 0.0:
+        if (self.amplitude is None) == (self.epsilon is None):
+            raise ValueError("drive: give the amplitude or epsilon, exactly one")
+        if self.amplitude is not None and not self.amplitude >= 0.0:
             raise ValueError(f"drive amplitude must be >= 0, got {self.amplitude}")
+        if self.epsilon is not None and not self.epsilon >= 1.0:
+            raise ValueError(f"drive.epsilon must be >= 1, got {self.epsilon}")
         if self.mode == "vibration" and not (self.duration and self.duration > 0.0):
             raise ValueError("drive.duration: required (> 0) for drive.mode 'vibration'")
         if self.relax_time < 0.0 or self.relax_max < 0.0:
             raise ValueError("drive.relax_time and drive.relax_max must be >= 0")
+
+    @property
+    def omega(self) -> float:
+        """Angular frequency of the floor motion, 2 pi f (a tap: pi / tau)."""
+        return 2.0 * math.pi * self.frequency
 
     @staticmethod
     def amplitude_from_gamma(gamma: float, frequency: float, g: float) -> float:
         """a = Gamma g / (2 pi f)^2."""
         return gamma * g / (2.0 * math.pi * frequency) ** 2
 
-    def gamma(self, g: float) -> float:
-        """Gamma = a (2 pi f)^2 / g."""
-        return self.amplitude * (2.0 * math.pi * self.frequency) ** 2 / g if g > 0 else math.inf
+    @staticmethod
+    def amplitude_from_epsilon(epsilon: float, frequency: float, g: float, height: float) -> float:
+        """A = sqrt(2 g h (epsilon - 1)) / omega, omega = 2 pi f, h the bed height (m):
+        the inverse of epsilon = 1 + (A omega)^2 / (2 g h)."""
+        return math.sqrt(2.0 * g * height * (epsilon - 1.0)) / (2.0 * math.pi * frequency)
+
+    @staticmethod
+    def epsilon_of(amplitude: float, frequency: float, g: float, height: float) -> float:
+        """epsilon = 1 + (A omega)^2 / (2 g h) (Gago, Maza & Pugnaloni, PRE 91, 032207, 2015)."""
+        if not (g > 0.0 and height > 0.0):
+            return math.inf if amplitude > 0.0 else 1.0
+        return 1.0 + (amplitude * 2.0 * math.pi * frequency) ** 2 / (2.0 * g * height)
+
+    def gamma(self, g: float, amplitude: Optional[float] = None) -> float:
+        """Gamma = a (2 pi f)^2 / g (of `amplitude` when given, else the drive's own)."""
+        a = self.amplitude if amplitude is None else amplitude
+        return a * (2.0 * math.pi * self.frequency) ** 2 / g if g > 0 else math.inf
 
     @property
     def motion_time(self) -> float:
-        """Length of the floor motion.  A vibration is rounded up to whole half-periods,
-        so the floor ends where it started (y = 0) and never jumps."""
+        """Length of the floor motion.  A tap lasts half a period, tau = 1/(2f); a
+        vibration is rounded up to whole half-periods, so the floor ends where it started
+        (y = 0) and never jumps."""
         half = 0.5 / self.frequency
         if self.mode == "tap":
             return half

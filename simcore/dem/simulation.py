@@ -59,7 +59,20 @@ class DEMSimulation:
                                           "of the stage (NaN when mu = 0)"),
         "dem_floor_load": ("1", "floor normal force over the weight N m g at the end of the stage"),
         "dem_rebuilds": ("1", "neighbour-list rebuilds during the stage"),
+        "dem_lift_energy": ("1", "potential-energy increase per sphere at the top of the tap, Delta U / (N m g d): "
+                                 "the largest rise of the mean centre height over the check times of the tap, in d"),
+        # the tap's intensity, in every convention (docs/MODELS.md, "Tap intensity"); NaN at tap 0
+        "drive_amplitude": ("m", "floor amplitude A of the tap"),
+        "drive_amplitude_over_d": ("1", "floor amplitude over the sphere diameter, A / d"),
+        "drive_Gamma": ("1", "Gamma = A omega^2 / g: the peak floor acceleration of the pulse over g"),
+        "drive_omega": ("rad s-1", "angular frequency of the floor motion, omega = 2 pi f (a tap: pi / duration)"),
+        "drive_frequency": ("Hz", "frequency of the floor motion, f = omega / (2 pi)"),
+        "drive_duration": ("s", "length of the floor motion (a tap: the half-sine's 1 / (2 f))"),
+        "drive_height_before": ("d", "bed height h before the tap (free surface, as `height` at the tap before)"),
+        "drive_epsilon": ("1", "epsilon = 1 + (A omega)^2 / (2 g h), h the bed height before the tap"),
     }
+    DRIVE_DIAGNOSTICS = ("dem_lift_energy", "drive_amplitude", "drive_amplitude_over_d", "drive_Gamma", "drive_omega",
+                         "drive_frequency", "drive_duration", "drive_height_before", "drive_epsilon")
 
     def __init__(self, params: DEMParams, positions_in_d=None, observation: ObservationParams = None):
         self.params = params
@@ -118,6 +131,8 @@ class DEMSimulation:
         self.D = np.zeros(K.ND)
         self.sim_time = 0.0
         self.taps_done = -1           # -1: not prepared
+        # the floor amplitude (m): given, or (drive.epsilon) found from the bed height before tap 1
+        self.amplitude = params.drive.amplitude
         self._series = None
         self._stage_name = ""
 
@@ -260,6 +275,7 @@ class DEMSimulation:
         e_min = None
         e_tol = None
         settled = False
+        y_sum_before = y_sum_top = float(self.pos[:, 1].sum())
         while step < stop_at:
             nxt = min(stop_at, (step // ig.check_interval + 1) * ig.check_interval)
             if sample_steps:
@@ -272,6 +288,7 @@ class DEMSimulation:
             if step % ig.check_interval and step < stop_at:
                 continue
             checks += 1
+            y_sum_top = max(y_sum_top, float(self.pos[:, 1].sum()))
             ke = self.kinetic_energy()
             self.stage_log.append((step * dt, ke / n))
             elastic, loaded, sliding, _ = self.census(yf)
@@ -316,6 +333,7 @@ class DEMSimulation:
             "dem_floor_load": float(floor_force / (n * self.mass * self.params.gravity))
             if self.params.gravity > 0 else nan,
             "dem_rebuilds": int(self.D[K.D_REBUILDS]),
+            "dem_lift_energy": float((y_sum_top - y_sum_before) / (n * self.material.diameter)),
         }
 
     def _bulk_nu(self, yf_d):
@@ -334,7 +352,26 @@ class DEMSimulation:
         pour = self.params.pour
         self._set_drive(0.0, 0.0, 0.0)
         stop = int(math.ceil(pour.max_time / self.dt))
-        return self._stage(where, 0.0, quiet_from, stop, pour.ke_threshold, True)
+        return self._without_drive(self._stage(where, 0.0, quiet_from, stop, pour.ke_threshold, True))
+
+    def _without_drive(self, diag):
+        """A stage without floor motion (the pour, the initial settle): no intensity."""
+        diag.update({k: float("nan") for k in self.DRIVE_DIAGNOSTICS})
+        return diag
+
+    def bed_height_in_d(self):
+        """The free-surface height h of the bed now (floor at rest), in d: the `height`
+        observable (simcore.observables.free_surface_height)."""
+        return float(free_surface_height(self.positions_in_d(), self.obs.lx, self.obs.lz, 0.0))
+
+    def intensity(self, height_in_d):
+        """{drive_*: value} of a tap of the drive's amplitude on a bed of height h (in d)."""
+        dr, g, d = self.params.drive, self.params.gravity, self.material.diameter
+        a = self.amplitude
+        return {"drive_amplitude": a, "drive_amplitude_over_d": a / d, "drive_Gamma": dr.gamma(g, a),
+                "drive_omega": dr.omega, "drive_frequency": dr.frequency, "drive_duration": dr.motion_time,
+                "drive_height_before": height_in_d,
+                "drive_epsilon": dr.epsilon_of(a, dr.frequency, g, height_in_d * d)}
 
     # --- the runner's interface --------------------------------------------
     def prepare(self, rng):
@@ -367,7 +404,7 @@ class DEMSimulation:
                         dem_sliding_fraction=float("nan"), dem_sliding_fraction_end=float("nan"),
                         dem_floor_load=ff / (self.n * self.mass * p.gravity) if p.gravity > 0 else float("nan"))
             self.taps_done = 0
-            return diag
+            return self._without_drive(diag)
         diag = self.settle("the pour" if p.initial == "poured" else "the initial settle", quiet_from)
         self.taps_done = 0
         return diag
@@ -377,9 +414,13 @@ class DEMSimulation:
         if self.taps_done < 0:
             raise RuntimeError("prepare() or restore() first")
         dr = self.params.drive
-        omega = 2.0 * math.pi * dr.frequency
+        omega = dr.omega
         t_motion = dr.motion_time
-        self._set_drive(dr.amplitude, omega, t_motion)
+        height = self.bed_height_in_d()
+        if self.amplitude is None:    # drive.epsilon: A from the bed before the first tap, then kept
+            self.amplitude = dr.amplitude_from_epsilon(dr.epsilon, dr.frequency, self.params.gravity,
+                                                       height * self.material.diameter)
+        self._set_drive(self.amplitude, omega, t_motion)
         motion_steps = int(math.ceil(t_motion / self.dt - 1e-9))
         if dr.relax_ke_threshold is None:
             stop = motion_steps + int(round(dr.relax_time / self.dt))
@@ -392,6 +433,7 @@ class DEMSimulation:
                            rec.series_interval if rec.nu_time_series else None)
         self._set_drive(0.0, 0.0, 0.0)
         self.taps_done = k
+        diag.update(self.intensity(height))
         return diag
 
     def positions_in_d(self):
@@ -418,6 +460,8 @@ class DEMSimulation:
         out["dem_sim_time"] = np.array(self.sim_time)
         out["dem_taps_done"] = np.array(self.taps_done)
         out["dem_dt"] = np.array(self.dt)
+        if self.params.drive.epsilon is not None and self.amplitude is not None:
+            out["dem_amplitude"] = np.array(self.amplitude)   # found at tap 1: a continued run keeps it
         return out
 
     def restore(self, ckpt):
@@ -435,3 +479,5 @@ class DEMSimulation:
             cur[...] = arr
         self.sim_time = float(ckpt["dem_sim_time"])
         self.taps_done = int(ckpt["dem_taps_done"])
+        if self.params.drive.epsilon is not None:
+            self.amplitude = float(ckpt["dem_amplitude"]) if "dem_amplitude" in ckpt else None

@@ -106,10 +106,14 @@ properties:
     additionalProperties: false
     properties:
       mode: {enum: [tap, vibration], default: tap}
-      frequency: {type: number, exclusiveMinimum: 0, maximum: 100000, default: 7.5, description: "Hz"}
-      amplitude_over_d: {type: number, minimum: 0, maximum: 100}
-      Gamma: {type: number, minimum: 0, maximum: 1000, description: "a (2 pi f)^2 / g"}
-      duration: {type: [number, "null"], exclusiveMinimum: 0, maximum: 1.0e+6, default: null, description: "s, vibration only"}
+      frequency: {type: number, exclusiveMinimum: 0, maximum: 100000, default: 7.5,
+                  description: "Hz; omega = 2 pi f.  A tap is a half-sine of duration 1/(2f): give frequency or duration"}
+      amplitude_over_d: {type: number, minimum: 0, maximum: 100, description: "A / d (give one of amplitude_over_d, Gamma, epsilon)"}
+      Gamma: {type: number, minimum: 0, maximum: 1000, description: "A omega^2 / g, the pulse's peak acceleration over g"}
+      epsilon: {type: number, minimum: 1, maximum: 1.0e+6,
+                description: "1 + (A omega)^2 / (2 g h), h the bed height before the first tap: A is found from it then and kept"}
+      duration: {type: [number, "null"], exclusiveMinimum: 0, maximum: 1.0e+6, default: null,
+                 description: "s, length of the floor motion: a vibration's (rounded up to whole half-periods), or a tap's, which sets frequency = 1/(2 duration) (null: 1/(2 frequency))"}
       relax_time: {type: number, minimum: 0, maximum: 1.0e+5, default: 0.5, description: "s of relaxation after the motion"}
       relax_ke_threshold: {type: [number, "null"], exclusiveMinimum: 0, default: null,
                            description: "J per particle: end the relaxation early below it"}
