@@ -20,8 +20,11 @@ import yaml
 from analysis.config.scene import ALLOWED_NON_FINITE, SceneError, load, read_yaml, read_yaml_file
 
 # keys that describe the same thing in different ways: setting one removes the others
-# from the scene ((Gamma, f) or (a/d, f) for a drive; gamma, lam or match_gamma for a tap)
-ALTERNATES = [("drive.Gamma", "drive.amplitude_over_d"), ("tap.gamma", "tap.lam", "tap.match_gamma")]
+# from the scene (Gamma, a/d or epsilon for a drive; gamma, lam or match_gamma for a tap)
+ALTERNATES = [("drive.Gamma", "drive.amplitude_over_d", "drive.epsilon"), ("tap.gamma", "tap.lam", "tap.match_gamma")]
+# the same for a DEM tap only: its frequency and its duration are one quantity, f = 1/(2 duration)
+# (a vibration's duration is its length, independent of f)
+TAP_ALTERNATES = [("drive.frequency", "drive.duration")]
 
 
 MAX_REALIZATIONS = 100_000        # per sweep: a sweep larger than this is a typo, not a study
@@ -116,11 +119,13 @@ def column_names(keys):
     return {k: (s if last.count(s) == 1 else k.replace(".", "_")) for k, s in zip(keys, last)}
 
 
-def _scene_sets(fixed, point):
+def _scene_sets(fixed, point, base_mode="tap"):
     """Scene overrides for fixed values plus a point; a key of an ALTERNATES group set here
-    removes (value None) the other keys of its group unless they are set here too."""
+    removes (value None) the other keys of its group unless they are set here too (and of
+    a TAP_ALTERNATES group when the drive is a tap; base_mode: the scene file's drive.mode)."""
     merged = {**fixed, **point}
-    for group in ALTERNATES:
+    groups = ALTERNATES + (TAP_ALTERNATES if merged.get("drive.mode", base_mode) == "tap" else [])
+    for group in groups:
         given = [k for k in group if k in merged]
         if given:
             for k in group:
@@ -228,8 +233,9 @@ def load_sweeps(config: dict, seconds_per_tap=None):
                    keys={c: k for k, c in cols.items()}, table=table, taps=spec["taps"],
                    analyses=list(spec.get("analyses", ["nu_vs_tap"])), options=dict(spec.get("options") or {}))
         space = sw.space()
+        base_mode = _drive_mode(spec["scene"])
         for pattern, (_, row) in zip(space.instance_patterns, table.iterrows()):
-            sets = _overrides(_scene_sets(sw.fixed, sw.point_of(row)))
+            sets = _overrides(_scene_sets(sw.fixed, sw.point_of(row), base_mode))
             try:
                 scene = load(spec["scene"], sets)
             except SceneError as exc:
@@ -240,6 +246,16 @@ def load_sweeps(config: dict, seconds_per_tap=None):
             sw.model = scene["model"]
         sweeps[name] = sw
     return sweeps
+
+
+def _drive_mode(scene_path):
+    """drive.mode of a scene file as written (tap when not given); errors are load()'s to report."""
+    try:
+        raw = read_yaml_file(scene_path, "scene file")
+    except SceneError:
+        return "tap"
+    drive = raw.get("drive") if isinstance(raw, dict) else None
+    return drive.get("mode", "tap") if isinstance(drive, dict) else "tap"
 
 
 def load_config(path, seconds_per_tap=None):

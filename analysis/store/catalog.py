@@ -2,7 +2,9 @@
 
 One row per realization file (keyed by its path): model, sweep, the swept
 point, every scene parameter, seed, taps requested and done, status, wall
-time, code version and the file's SHA-256.  A job registers its realization as
+time, code version, the file's SHA-256 and the tap intensity in every
+convention (`INTENSITY`: Gamma, a/d, A, omega, f, duration, the bed height
+before tap 1, epsilon, the lift energy per sphere), read from the file.  A job registers its realization as
 "running" before it starts and "complete" only after the file is in place, so
 a job that failed ("failed", with the reason) or was killed (left "running")
 is never listed as complete.  A realization chained over several jobs
@@ -40,6 +42,14 @@ CREATE TABLE IF NOT EXISTS datasets (
 """
 COLUMNS = ["path", "sweep", "model", "seed", "taps_requested", "taps_done", "status", "wall_time",
            "code_version", "checksum", "updated", "reason"]
+# The tap intensity in every convention (docs/MODELS.md, "Tap intensity"): column -> the
+# per-tap variable(s) of a realization file it is read from, at tap 1 (the first tap: a
+# drive's A, Gamma, ... are the same at every tap; h and epsilon are those before tap 1).
+# Filled when the realization completes; NULL before, and where the model has no such value.
+INTENSITY = {"Gamma": ("drive_Gamma",), "amplitude_over_d": ("drive_amplitude_over_d",),
+             "amplitude": ("drive_amplitude",), "omega": ("drive_omega",), "frequency": ("drive_frequency",),
+             "duration": ("drive_duration",), "height_before": ("drive_height_before",),
+             "epsilon": ("drive_epsilon",), "lift_energy": ("mc_lift_energy", "dem_lift_energy")}
 
 
 def sha256(path):
@@ -96,8 +106,21 @@ class Catalog:
         try:
             with closing(self._connect()) as db, db:
                 db.executescript(SCHEMA)
+            self._add_intensity_columns()
         except sqlite3.DatabaseError as exc:
             raise CatalogError(f"results database {path} is not a usable SQLite database ({exc})") from None
+
+    def _add_intensity_columns(self):
+        """The INTENSITY columns, added to a catalog written before they existed (its rows keep NULL)."""
+        with closing(self._connect()) as db, db:
+            have = {r[1] for r in db.execute("PRAGMA table_info(realizations)")}
+            for name in INTENSITY:
+                if name not in have:
+                    try:
+                        db.execute(f'ALTER TABLE realizations ADD COLUMN "{name}" REAL')
+                    except sqlite3.OperationalError as exc:   # another job added it just now
+                        if "duplicate column" not in str(exc):
+                            raise
 
     def _connect(self):
         # many jobs may write at once: wait for the lock rather than fail
@@ -136,10 +159,12 @@ class Catalog:
             taps_done = int(ds.attrs["taps_done"])
             wall = float(ds["wall_time"].sum())
             code = ds.attrs.get("code_version")
+            intensity = intensity_of(ds)
+        names = ", ".join(f'"{k}"=?' for k in intensity)
         with closing(self._connect()) as db, db:
-            db.execute("UPDATE realizations SET status=?, taps_done=?, wall_time=?, code_version=?, checksum=?, "
-                       "reason=NULL, updated=? WHERE path=?",
-                       (status, taps_done, wall, code, sha256(path), _now(), self._key(path)))
+            db.execute(f"UPDATE realizations SET status=?, taps_done=?, wall_time=?, code_version=?, checksum=?, "
+                       f"reason=NULL, updated=?, {names} WHERE path=?",
+                       (status, taps_done, wall, code, sha256(path), _now(), *intensity.values(), self._key(path)))
 
     def failed(self, path, reason, segment=None):
         """The realization `path` failed; `segment`: the job output whose own run failed
@@ -177,7 +202,9 @@ class Catalog:
         return changed
 
     def realizations(self, model=None, sweep=None, status=None, where=None, columns=None):
-        """Realizations as a DataFrame; `where` = {dotted scene key: value} (numbers match to 1e-9)."""
+        """Realizations as a DataFrame; `where` = {dotted scene key or INTENSITY column: value}
+        (numbers match to 1e-9 relative; an INTENSITY column not yet filled falls back to the
+        scene key of that name, e.g. epsilon -> drive.epsilon)."""
         query, args = "SELECT * FROM realizations WHERE 1=1", []
         for col, val in (("model", model), ("sweep", sweep), ("status", status)):
             if isinstance(val, (list, tuple)):
@@ -196,6 +223,13 @@ class Catalog:
         known = sorted({k for p in params for k in p})
         keep = np.ones(len(df), dtype=bool)
         for key, want in (where or {}).items():
+            if key in INTENSITY and key in df.columns:
+                # the value the file recorded; before the realization completes, the scene's own key
+                scene_key = _resolve(key, known)
+                values = [v if v is not None and not (isinstance(v, float) and math.isnan(v)) else p.get(scene_key)
+                          for v, p in zip(df[key].astype(object), params)]
+                keep &= np.array([_matches(v, want) for v in values], dtype=bool)
+                continue
             if known and _resolve(key, known) not in known:
                 raise CatalogError(f"--where {key}: no such scene key in the catalog's realizations "
                                    f"(known: {_listing(known)})")
@@ -207,7 +241,7 @@ class Catalog:
         for name in columns or []:
             if name not in df.columns:
                 if known and _resolve(name, known) not in known:
-                    raise CatalogError(f"--columns {name}: no such column (columns: {_listing(COLUMNS)}; "
+                    raise CatalogError(f"--columns {name}: no such column (columns: {_listing(COLUMNS + list(INTENSITY))}; "
                                        f"scene keys: {_listing(known)})")
                 key = _resolve(name, known)
                 df[name] = [p.get(key) for p in params]
@@ -228,6 +262,21 @@ class Catalog:
             df = pd.read_sql_query("SELECT * FROM datasets ORDER BY path", db)
         df["path"] = [str(self._file(p)) for p in df["path"]]
         return df
+
+
+def intensity_of(ds):
+    """{INTENSITY column: value at tap 1} of a realization dataset; None where the file
+    has no such variable or no tap 1."""
+    out = {}
+    for column, names in INTENSITY.items():
+        value = None
+        for name in names:
+            if name in ds and 1 in ds["tap"].values:
+                v = float(ds[name].sel(tap=1))
+                value = v if math.isfinite(v) else None
+                break
+        out[column] = value
+    return out
 
 
 def _listing(names, n=60):
