@@ -12,8 +12,17 @@ from analysis.stats.ensemble import point_label, swept_points  # noqa: E402
 from analysis.store.files import atomic  # noqa: E402
 
 SYMBOLS = {"gamma": "γ", "Gamma": "Γ", "lam": "λ", "match_gamma": "γ (matched)", "friction": "μ",
-           "frequency": "f", "amplitude_over_d": "a/d", "restitution": "e", "n_particles": "N", "point": ""}
-UNITS = {"frequency": " (Hz)"}
+           "frequency": "f", "amplitude_over_d": "a/d", "restitution": "e", "n_particles": "N", "point": "",
+           "epsilon": "ε", "duration": "tap duration τ", "omega": "ω", "amplitude": "A",
+           "height_before": "h before the tap", "lift_energy": "ΔU / (N m g d)"}
+UNITS = {"frequency": " (Hz)", "duration": " (s)", "omega": " (rad/s)", "amplitude": " (m)", "height_before": " (d)"}
+
+
+def _axis_label(ds, name):
+    label = f"{SYMBOLS.get(name, name)}{UNITS.get(name, '')}"
+    if name in ds.coords and name not in ds.dims and "mean over" in ds[name].attrs.get("long_name", ""):
+        label += ", mean over taps"
+    return label
 
 
 def _points(ds, swept):
@@ -60,9 +69,10 @@ def fits(ds, swept, path, title):
     a.set_ylabel(r"$\langle\nu\rangle$ (±1 s.e.)")
     a.set_title(f"{title}: KWW (solid), inverse-log (dotted)", fontsize=9)
     a.legend(fontsize=6)
+    xname = ds.attrs.get("abscissa", dim)
     for k, (label, s) in enumerate(_points(ds, others)):
         tag = f" ({label})" if label else ""
-        x = s[dim].values
+        x = s[xname].values
         ok = s["reliable"].values.astype(bool)
         b.errorbar(x[ok], s["nu_inf"].values[ok], yerr=s["nu_inf_err"].values[ok], fmt="o", color=f"C{k}",
                    label=r"$\nu_\infty$: steady or identifiable fit" + tag)
@@ -78,7 +88,7 @@ def fits(ds, swept, path, title):
     if ci is not None and np.isfinite(ci) and ds.attrs.get("critical_intensity.reliable"):
         err = ds.attrs["critical_intensity.error"]
         b.axvspan(ci - err, ci + err, color="red", alpha=0.15, label=f"maximum of ν∞: {ci:.3g} ± {err:.2g}")
-    b.set_xlabel(f"{SYMBOLS.get(dim, dim)}{UNITS.get(dim, '')}")
+    b.set_xlabel(_axis_label(ds, xname))
     b.set_ylabel(r"$\nu_\infty$, $\nu_0$, $\langle\nu\rangle$ (±1 s.e.)")
     b.legend(fontsize=6)
     _save(fig, path)
@@ -188,7 +198,7 @@ def nu_vs_time(ds, swept, path, title):
 
 
 def nu_vs_parameter(ds, swept, path, title):
-    x = swept[0]
+    x = ds.attrs.get("abscissa", swept[0])
     fig, ax = plt.subplots(figsize=(5.5, 4))
     others = [d for d in swept[1:] if d in ds.dims]
     for label, s in _points(ds, others):
@@ -196,7 +206,7 @@ def nu_vs_parameter(ds, swept, path, title):
         ax.errorbar(s[x], s["mean_initial"], yerr=s["stderr_initial"], fmt="o-", label="tap 0" + suffix)
         if ds.attrs.get("final_tap", 0) > 0:
             ax.errorbar(s[x], s["mean_final"], yerr=s["stderr_final"], fmt="s--", label=f"tap {ds.attrs['final_tap']}" + suffix)
-    ax.set_xlabel(f"{SYMBOLS.get(x, x)}{UNITS.get(x, '')}")
+    ax.set_xlabel(_axis_label(ds, x))
     ax.set_ylabel(r"$\langle\nu\rangle$ (±1 s.e.)")
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=8)

@@ -45,9 +45,22 @@ def product_nu_vs_tap(ens, swept, **_):
     return ds
 
 
-def product_nu_vs_parameter(ens, swept, **_):
+def _with_abscissa(ds, ens, swept, abscissa):
+    """ds with the coordinate `abscissa` (analysis.stats.intensity.abscissa) over the swept
+    dimensions, and attrs["abscissa"] naming what the figures put on their x axis (the
+    first swept parameter unless asked otherwise)."""
+    name = abscissa or swept[0]
+    if name not in ds.dims:
+        x = I.abscissa(ens, name, [d for d in swept if d in ds.dims])
+        ds = ds.assign_coords({name: x.drop_vars([c for c in x.coords if c not in x.dims])})
+    ds.attrs["abscissa"] = name
+    return ds
+
+
+def product_nu_vs_parameter(ens, swept, abscissa=None, **_):
     """<nu> of the initial state (tap 0) and of the last tap against the first swept parameter
-    (e.g. the poured solids fraction against friction)."""
+    (e.g. the poured solids fraction against friction), or against the intensity `abscissa`
+    (any of analysis.stats.intensity.abscissa's names, e.g. epsilon or lift_energy)."""
     if not swept:
         raise ValueError("nu_vs_parameter needs a swept parameter")
     s = summary_of(ens)
@@ -57,7 +70,7 @@ def product_nu_vs_parameter(ens, swept, **_):
     for v in ds.data_vars:
         ds[v].attrs.update(units="1", long_name=v.replace("_", " ") + (f" (tap {last})" if "final" in v else " (tap 0)"))
     ds.attrs = {"title": "ensemble solids fraction against the swept parameter", "final_tap": last}
-    return ds
+    return _with_abscissa(ds, ens, swept, abscissa)
 
 
 def _fit_both(summary, dim):
@@ -77,9 +90,14 @@ def _kww_fit(kww):
     return kww.drop_vars("kww_curve").rename({v: v[len("kww_"):] for v in kww.data_vars if v != "kww_curve"})
 
 
-def product_fits(ens, swept, n_final=None, **_):
+def product_fits(ens, swept, n_final=None, abscissa=None, **_):
+    """KWW and inverse-log fits per swept point, nu_inf per point and the critical intensity:
+    the maximum of nu_inf against the first swept parameter, or against `abscissa` (any of
+    analysis.stats.intensity.abscissa's names, e.g. epsilon, Gamma or lift_energy)."""
     summary = summary_of(ens)
     dim = swept[0] if swept else None
+    if abscissa and swept and abscissa not in swept:
+        I.abscissa(ens, abscissa, swept)          # an unknown abscissa fails before the fits run
     if dim is None:
         summary = summary.expand_dims(point=[0])
         ens = ens.expand_dims(point=[0])
@@ -93,13 +111,15 @@ def product_fits(ens, swept, n_final=None, **_):
                   combine_attrs="drop")
     ds.attrs = {"title": "KWW and inverse-log fits of <nu>(n); nu_inf against intensity",
                 "intensity_dim": dim, "n_final": n_final, "model": ens.attrs.get("model", "")}
+    ds = _with_abscissa(ds, ens, swept or [dim], abscissa if swept else None)
     if ds.sizes.get(dim, 0) >= 3 and dim in swept and not [d for d in swept if d != dim]:
         # with other swept parameters (e.g. initial.state) the figure shows one series each
+        x = ds[ds.attrs["abscissa"]].values
         ok = ds["reliable"].values.astype(bool)      # only steady states and identifiable fits
-        crit = I.critical_intensity(ds[dim].values[ok], ds["nu_inf"].values[ok], ds["nu_inf_err"].values[ok])
+        crit = I.critical_intensity(x[ok], ds["nu_inf"].values[ok], ds["nu_inf_err"].values[ok])
         # the densest state reached after the taps run, which needs no extrapolation
         last = summary["nu_mean"].isel(tap=-1)
-        final = I.critical_intensity(ds[dim].values, last.values, summary["nu_stderr"].isel(tap=-1).values)
+        final = I.critical_intensity(x, last.values, summary["nu_stderr"].isel(tap=-1).values)
         for prefix, c in (("critical_intensity", crit), ("densest_after_last_tap", final)):
             for k, v in c.as_dict().items():
                 ds.attrs[f"{prefix}.{k}"] = int(v) if isinstance(v, (bool, np.bool_)) else v

@@ -57,7 +57,8 @@ def fits(ds, swept):
         if ci is None:
             continue
         if ds.attrs.get(f"{prefix}.reliable"):
-            rows.append(f"\nCritical intensity ({what}): {dim} = {_pm(ci, ds.attrs[f'{prefix}.error'], 3)}, "
+            rows.append(f"\nCritical intensity ({what}): {ds.attrs.get('abscissa', dim)} = "
+                        f"{_pm(ci, ds.attrs[f'{prefix}.error'], 3)}, "
                         f"ν_max = {_pm(ds.attrs[f'{prefix}.nu_max'], ds.attrs[f'{prefix}.nu_max_err'])}")
         else:
             rows.append(f"\nCritical intensity ({what}) not resolved: {ds.attrs.get(f'{prefix}.reason', '')}")

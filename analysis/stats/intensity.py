@@ -2,7 +2,9 @@
 
 `nu_infinity_against_intensity` takes nu_inf per intensity from a steady state where
 the ensemble reached one and from the fits (analysis.stats.fits) elsewhere;
-`critical_intensity` locates the maximum of nu_inf against intensity with its error.
+`critical_intensity` locates the maximum of nu_inf against intensity with its error;
+`abscissa` gives the intensity of each swept point in any convention (the swept value,
+or one recorded per tap: Gamma, epsilon, the lift energy, ...).
 """
 from __future__ import annotations
 
@@ -12,6 +14,38 @@ import numpy as np
 import xarray as xr
 
 from analysis.stats.ensemble import initial_state, standard_error
+from analysis.store.realization import INTENSITY_VARIABLES
+
+
+def abscissa(ens: xr.Dataset, name, dims):
+    """The intensity `name` of every swept point, as a DataArray over the swept `dims`.
+
+    `name` is a swept dimension (its coordinate, as given), a per-tap variable of the
+    realizations (e.g. drive_epsilon, mc_lift_energy) or a short name of
+    INTENSITY_VARIABLES (Gamma, amplitude_over_d, amplitude, omega, frequency, duration,
+    height_before, epsilon, lift_energy).  A recorded one is averaged over the seeds and
+    over taps 1..n (tap 0 has none): for a drive that is the same at every tap (A, Gamma,
+    omega, ...) this is its value; epsilon and the lift energy change as the bed compacts,
+    and the average is the intensity the bed received.  The spread (population sigma over
+    seeds and taps) is in attrs["sigma_max"]."""
+    if name in ens.dims:
+        return ens[name]
+    candidates = INTENSITY_VARIABLES.get(name, ()) + (name,)
+    var = next((v for v in candidates if v in ens.data_vars and "tap" in ens[v].dims), None)
+    if var is None:
+        known = sorted(set(INTENSITY_VARIABLES) | set(dims))
+        raise ValueError(f"abscissa {name!r}: neither a swept parameter nor an intensity recorded per tap "
+                         f"(known: {', '.join(known)})")
+    values = ens[var].where(ens["tap"] >= 1)
+    over = [d for d in ("seed", "tap") if d in values.dims]
+    mean = values.mean(over).compute()
+    extra = [d for d in mean.dims if d not in dims]
+    if extra:
+        raise ValueError(f"abscissa {name!r}: {var} also varies along {extra}")
+    spread = float(values.std(over).max()) if values.count() else float("nan")
+    return mean.assign_attrs(units=ens[var].attrs.get("units", "1"),
+                             long_name=f"{ens[var].attrs.get('long_name', var)} (mean over seeds and taps 1..n)",
+                             variable=var, sigma_max=spread)
 
 
 def _final_window(summary, n_final, variable="nu"):

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.store.realization import code_version, flat_scene
+from analysis.store.realization import INTENSITY_VARIABLES, code_version, flat_scene
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS realizations (
@@ -46,10 +46,7 @@ COLUMNS = ["path", "sweep", "model", "seed", "taps_requested", "taps_done", "sta
 # per-tap variable(s) of a realization file it is read from, at tap 1 (the first tap: a
 # drive's A, Gamma, ... are the same at every tap; h and epsilon are those before tap 1).
 # Filled when the realization completes; NULL before, and where the model has no such value.
-INTENSITY = {"Gamma": ("drive_Gamma",), "amplitude_over_d": ("drive_amplitude_over_d",),
-             "amplitude": ("drive_amplitude",), "omega": ("drive_omega",), "frequency": ("drive_frequency",),
-             "duration": ("drive_duration",), "height_before": ("drive_height_before",),
-             "epsilon": ("drive_epsilon",), "lift_energy": ("mc_lift_energy", "dem_lift_energy")}
+INTENSITY = INTENSITY_VARIABLES
 
 
 def sha256(path):

@@ -60,6 +60,16 @@ PROFILES = {
 }
 DISTRIBUTIONS = {"coordination_distribution": ("1", "distribution of sphere-sphere contacts of bulk spheres")}
 SCHEDULED = tuple(PROFILES) + tuple(DISTRIBUTIONS)   # kept at the profile taps only, as float32
+# The tap intensity in every convention (docs/MODELS.md, "Tap intensity"): a short name ->
+# the per-tap variable(s) holding it (DEM: simcore.dem.DEMSimulation.diagnostics; MC:
+# simcore.mc.MCSimulation.diagnostics); the first one a file has is used.  The catalog's
+# columns and the analyses' `abscissa` option go by these names.
+INTENSITY_VARIABLES = {
+    "Gamma": ("drive_Gamma",), "amplitude_over_d": ("drive_amplitude_over_d",), "amplitude": ("drive_amplitude",),
+    "omega": ("drive_omega",), "frequency": ("drive_frequency",), "duration": ("drive_duration",),
+    "height_before": ("drive_height_before",), "epsilon": ("drive_epsilon",),
+    "lift_energy": ("mc_lift_energy", "dem_lift_energy"),
+}
 
 
 class RealizationFormatError(ValueError):
