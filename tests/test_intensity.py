@@ -200,3 +200,21 @@ def test_the_abscissa_of_nu_vs_parameter_and_the_fits_can_be_any_intensity(tmp_p
     figures.nu_vs_parameter(by_eps, ["Gamma"], tmp_path / "nu.png", "t")
     assert (tmp_path / "fits.png").stat().st_size and (tmp_path / "nu.png").stat().st_size
     assert any("epsilon = " in line for line in sections.fits(fits, ["Gamma"]))
+
+
+def test_an_epsilon_drive_keeps_its_first_amplitude_across_a_checkpoint():
+    """A is found from the bed before tap 1; a run continued from the state after tap 1
+    must not find it again from the (different) bed before tap 2."""
+    drive = Drive(frequency=30.0, amplitude=None, epsilon=1.3, relax_time=0.01)
+    one = small_sim([[2.0, 0.5, 2.0], [2.0, 1.6, 2.0]], g=G, drive=drive)
+    first = one.tap(1)
+    ckpt = one.checkpoint()
+    assert float(ckpt["dem_amplitude"]) == first["drive_amplitude"]
+    again = small_sim([[2.0, 0.5, 2.0], [2.0, 1.6, 2.0]], g=G, drive=drive)
+    again.restore(ckpt)
+    a, b = one.tap(2), again.tap(2)
+    assert a["drive_amplitude"] == b["drive_amplitude"] == first["drive_amplitude"]
+    assert np.array_equal(one.positions_in_d(), again.positions_in_d())
+    assert a["drive_height_before"] != first["drive_height_before"]    # the bed moved ...
+    assert a["drive_epsilon"] == pytest.approx(
+        Drive.epsilon_of(first["drive_amplitude"], 30.0, G, a["drive_height_before"] * D), rel=1e-13)   # ... epsilon follows it
