@@ -100,7 +100,7 @@ properties:
       friction: {type: number, minimum: 0, maximum: 100, default: 0.1}
       k1: {type: number, exclusiveMinimum: 0, maximum: 1.0e+15, default: 1.0e+6, description: "loading stiffness, N/m (1e6: tap overlaps below 0.4 % d at Gamma = 2)"}
       k0_over_k1: {type: number, exclusiveMinimum: 0, maximum: 1000, default: 0.8}
-  gravity: {type: number, minimum: 0, maximum: 1000, description: "m/s^2, > 0 when drive.Gamma is given (DEM; default below, with the DEM defaults)"}
+  gravity: {type: number, minimum: 0, maximum: 1000, description: "m/s^2, > 0 when drive.Gamma or drive.epsilon is given (DEM; default below, with the DEM defaults)"}
   drive:
     type: object
     additionalProperties: false
