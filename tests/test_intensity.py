@@ -200,6 +200,7 @@ def test_the_abscissa_of_nu_vs_parameter_and_the_fits_can_be_any_intensity(tmp_p
     figures.nu_vs_parameter(by_eps, ["Gamma"], tmp_path / "nu.png", "t")
     assert (tmp_path / "fits.png").stat().st_size and (tmp_path / "nu.png").stat().st_size
     assert any("epsilon = " in line for line in sections.fits(fits, ["Gamma"]))
+    assert sections.nu_vs_parameter(by_eps, ["Gamma"])[0].startswith("| point | epsilon |")
 
 
 def test_an_epsilon_drive_keeps_its_first_amplitude_across_a_checkpoint():

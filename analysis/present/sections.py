@@ -17,9 +17,13 @@ def _points(ds, swept):
 
 def nu_vs_parameter(ds, swept):
     last = ds.attrs["final_tap"]
-    rows = ["| point | ν(0) |" + (f" ν({last}) |" if last else ""), "|---|---|" + ("---|" if last else "")]
+    x = ds.attrs.get("abscissa")
+    x = x if x in ds.coords and x not in ds.dims else None     # a recorded intensity: show its value
+    rows = ["| point |" + (f" {x} |" if x else "") + " ν(0) |" + (f" ν({last}) |" if last else ""),
+            "|---|---|" + ("---|" if x else "") + ("---|" if last else "")]
     for label, s in _points(ds, swept):
-        row = f"| {label} | {_pm(float(s['mean_initial']), float(s['stderr_initial']))} |"
+        row = f"| {label} |" + (f" {float(s[x]):.4g} |" if x else "")
+        row += f" {_pm(float(s['mean_initial']), float(s['stderr_initial']))} |"
         if last:
             row += f" {_pm(float(s['mean_final']), float(s['stderr_final']))} |"
         rows.append(row)
