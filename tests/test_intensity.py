@@ -129,6 +129,10 @@ def test_a_sweep_over_epsilon_or_duration_gives_distinct_points_with_the_right_s
                                         "set": {"drive.mode": "vibration", "drive.frequency": 20.0},
                                         "sweep": {"drive.duration": [0.3, 0.6]}}}})["v"]
     assert [s["drive"]["frequency"] for s in vib.scenes.values()] == [20.0, 20.0]
+    vib = load_sweeps({"sweeps": {"v": {"scene": str(DEM_SMALL), "seeds": 1, "taps": 1,   # the mode in a mapping
+                                        "set": {"drive": {"mode": "vibration", "frequency": 20.0, "Gamma": 1.0}},
+                                        "sweep": {"drive.duration": [0.3, 0.6]}}}})["v"]
+    assert [s["drive"]["frequency"] for s in vib.scenes.values()] == [20.0, 20.0]
 
 
 def test_a_dem_file_and_the_catalog_carry_every_intensity_and_answer_a_query_by_epsilon(tmp_path, capsys):

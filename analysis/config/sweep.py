@@ -124,7 +124,9 @@ def _scene_sets(fixed, point, base_mode="tap"):
     removes (value None) the other keys of its group unless they are set here too (and of
     a TAP_ALTERNATES group when the drive is a tap; base_mode: the scene file's drive.mode)."""
     merged = {**fixed, **point}
-    groups = ALTERNATES + (TAP_ALTERNATES if merged.get("drive.mode", base_mode) == "tap" else [])
+    section = merged.get("drive")
+    mode = merged.get("drive.mode", section.get("mode", base_mode) if isinstance(section, dict) else base_mode)
+    groups = ALTERNATES + (TAP_ALTERNATES if mode == "tap" else [])
     for group in groups:
         given = [k for k in group if k in merged]
         if given:
