@@ -18,9 +18,13 @@ def _points(ds, swept):
 
 def nu_vs_parameter(ds, swept):
     last = ds.attrs["final_tap"]
-    rows = ["| point | ν(0) |" + (f" ν({last}) |" if last else ""), "|---|---|" + ("---|" if last else "")]
+    x = ds.attrs.get("abscissa")
+    x = x if x in ds.coords and x not in ds.dims else None     # a recorded intensity: show its value
+    rows = ["| point |" + (f" {x} |" if x else "") + " ν(0) |" + (f" ν({last}) |" if last else ""),
+            "|---|---|" + ("---|" if x else "") + ("---|" if last else "")]
     for label, s in _points(ds, swept):
-        row = f"| {label} | {_pm(float(s['mean_initial']), float(s['stderr_initial']))} |"
+        row = f"| {label} |" + (f" {float(s[x]):.4g} |" if x else "")
+        row += f" {_pm(float(s['mean_initial']), float(s['stderr_initial']))} |"
         if last:
             row += f" {_pm(float(s['mean_final']), float(s['stderr_final']))} |"
         rows.append(row)
@@ -59,7 +63,8 @@ def fits(ds, swept):
         if ci is None:
             continue
         if a.get(f"{prefix}.reliable"):
-            rows.append(f"\nCritical intensity ({what}): {dim} = {_pm(ci, a[f'{prefix}.error'], 3)}, "
+            rows.append(f"\nCritical intensity ({what}): {a.get('abscissa', dim)} = "
+                        f"{_pm(ci, a[f'{prefix}.error'], 3)}, "
                         f"ν_max = {_pm(a[f'{prefix}.nu_max'], a[f'{prefix}.nu_max_err'])}")
         else:
             rows.append(f"\nCritical intensity ({what}) not resolved: {a.get(f'{prefix}.reason', '')}")
