@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
+from analysis.store import cf
 from analysis.config.build import build_mc, dem_params
 from analysis.config.scene import SceneError, load
 from analysis.config.sweep import load_sweeps
@@ -197,7 +198,7 @@ def test_the_abscissa_of_nu_vs_parameter_and_the_fits_can_be_any_intensity(tmp_p
     last, err = ens["nu_mean"].isel(tap=-1).values, ens["nu_stderr"].isel(tap=-1).values
     on_eps = I.critical_intensity(expected, last, err).intensity
     on_gamma = I.critical_intensity(gammas, last, err).intensity
-    assert fits.attrs["densest_after_last_tap.intensity"] == pytest.approx(on_eps, rel=1e-9)
+    assert cf.get(fits.attrs, "densest_after_last_tap.intensity") == pytest.approx(on_eps, rel=1e-9)
     assert abs(on_eps - (1 + 0.1 * on_gamma ** 2 * 1.105)) > 0.02
     from analysis.present import figures, sections
     figures.fits(fits, ["Gamma"], tmp_path / "fits.png", "t")
