@@ -28,6 +28,8 @@ def _simulate(args):
     if (args.first_tap > 0) != (args.start_from is not None):
         raise scenes.SceneError("--start-from (the part before) goes with --first-tap > 0, and only with it")
     sc["seed"], sc["taps"] = seed, taps
+    from analysis.config.build import bed_provenance
+    sc = bed_provenance(sc)        # a bed read from a file: which file (SHA-256), tap, model, conversion
     _check_memory(sc, taps, args.scene)
     check_output(args.out, sc, seed, taps, resume=args.resume, scene_path=args.scene)
     with locked(args.out):

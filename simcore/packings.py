@@ -4,11 +4,14 @@
   region (random sequential addition): the dilute start of a pour.  Both models
   then settle it their own way.
 - `fcc_crystal`: close-packed layers with (100) planes on the floor.
+- `push_apart`: the rule that makes a soft-sphere (DEM) bed, whose contacts
+  overlap by about 1e-4..1e-3 d, an admissible hard-sphere start.
 """
 import numpy as np
 from numba import njit
 
-from .cells import make_geometry, empty_cells, cell_of_point, cell_insert, unit_sphere_overlaps
+from .box import wrap_lateral
+from .cells import make_geometry, empty_cells, cell_of_point, cell_insert, unit_sphere_overlaps, find_pairs
 
 
 def region_height(n, lx, lz, fill_fraction):
@@ -76,3 +79,46 @@ def fcc_crystal(nx, nz, layers):
         y = np.full(base.shape[0], 0.5 + k / np.sqrt(2.0))
         out.append(np.column_stack([base[:, 0] + shift, y, base[:, 1] + shift]))
     return np.ascontiguousarray(np.vstack(out))
+
+
+def push_apart(pos, lx, lz, clearance=1e-9, max_passes=10_000):
+    """A copy of the bed `pos` (units of d) with no two centres closer than 1 and no centre
+    below 1/2, moved as little as a simple deterministic rule allows.
+
+    Each pass lifts every sphere that dips into the floor to y = 1/2 + clearance, then
+    finds every pair closer than 1 and moves both spheres apart along their line of
+    centres, each by half the gap to 1 + clearance (all pairs of a pass at once, Jacobi
+    style, so the result does not depend on the order of the spheres).  A pass can
+    create new, smaller overlaps with third spheres; passes repeat until none is left.
+    Returns (positions, passes, largest overlap found in the input, in d).  A bed
+    that is still overlapping after max_passes raises ValueError."""
+    pos = np.array(pos, dtype=np.float64, copy=True)
+    wrap_lateral(pos, lx, lz)
+    largest = max(0.0, float(0.5 - pos[:, 1].min())) if len(pos) else 0.0
+    target = 1.0 + clearance
+    for passes in range(max_passes + 1):
+        low = pos[:, 1] < 0.5
+        pos[low, 1] = 0.5 + clearance
+        i, j = find_pairs(pos, lx, lz, 1.0)
+        if len(i):
+            sep = pos[j] - pos[i]
+            sep[:, 0] -= lx * np.rint(sep[:, 0] / lx)
+            sep[:, 2] -= lz * np.rint(sep[:, 2] / lz)
+            dist = np.sqrt((sep * sep).sum(axis=1))
+            close = dist < 1.0
+            i, j, sep, dist = i[close], j[close], sep[close], dist[close]
+        if not len(i):
+            if not low.any():
+                return pos, passes, largest
+            continue
+        if passes == 0:
+            largest = max(largest, float(1.0 - dist.min()))
+        if np.any(dist == 0.0):
+            raise ValueError("two spheres share a centre: no direction to push them apart")
+        shift = (0.5 * (target - dist) / dist)[:, None] * sep
+        move = np.zeros_like(pos)
+        np.add.at(move, j, shift)
+        np.add.at(move, i, -shift)
+        pos += move
+        wrap_lateral(pos, lx, lz)
+    raise ValueError(f"spheres still overlap after {max_passes} push-apart passes")

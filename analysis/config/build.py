@@ -19,7 +19,6 @@ from simcore.dem import DEMParams, DEMSimulation, Drive, Integrator, Material, P
 from simcore.observables import ObservationParams
 
 from analysis.config.scene import SceneError
-from analysis.store.realization import final_positions
 
 REFERENCE_N = 3456
 REFERENCE_CHECK_INTERVAL = 1_000_000     # steps, for N = 3456 (about 289 per particle)
@@ -43,23 +42,107 @@ def observation_params(scene):
                              profile_top=profile_top(scene), contact_cutoff=ob["contact_cutoff"])
 
 
-def initial_positions_from_file(path, n):
-    """Final positions (units of d) of a realization file, for initial.state = file."""
+def initial_positions_from_file(path, n, tap="last"):
+    """Positions (units of d) of a realization file at one of its recorded taps (the
+    final positions, or a snapshot), for initial.state = file."""
+    return _read_bed(path, n, tap)[0]
+
+
+def _read_bed(path, n, tap="last"):
+    """(positions in d at `tap`, the file's dataset attributes, the tap read)."""
     from pathlib import Path
+    import xarray as xr
     if Path(path).exists() and not Path(path).is_file():
         raise SceneError(f"initial.path: {path} is not a regular file (a directory or device)")
     try:
-        pos = final_positions(path)
+        with xr.open_dataset(path) as ds:
+            attrs = dict(ds.attrs)
+            last = int(attrs["taps_done"]) if "taps_done" in attrs else None
+            snaps = [int(t) for t in ds["snapshot"].values] if "snapshot" in ds.coords else []
+            recorded = sorted(set(snaps) | ({last} if last is not None else set()))
+            want = last if tap == "last" else int(tap)
+            if want is None:
+                pos = np.array(ds["position"].values, dtype=np.float64)
+            elif want == last:
+                pos = np.array(ds["position"].values, dtype=np.float64)
+            elif want in snaps:
+                pos = np.array(ds["snapshot_position"].sel(snapshot=want).values, dtype=np.float64)
+            else:
+                raise SceneError(f"initial.tap: {path} holds no positions of tap {want}; the taps it recorded "
+                                 f"are {recorded} (observe.snapshots lists the taps a run keeps)")
     except FileNotFoundError:
         raise SceneError(f"initial.path: file not found: {path}") from None
     except KeyError:
         raise SceneError(f"initial.path: {path} has no 'position' variable") from None
+    except SceneError:
+        raise
     except (OSError, ValueError, RuntimeError) as exc:     # truncated, not netCDF, a directory
         raise SceneError(f"initial.path: {path} is not a readable realization file ({type(exc).__name__}: "
                          f"{str(exc)[:200]})") from None
     if pos.ndim != 2 or pos.shape != (n, 3):
         raise SceneError(f"initial.path: {path} holds {pos.shape[0]} spheres, the scene asks for {n}")
-    return pos
+    if attrs.get("status") == "failed":
+        raise SceneError(f"initial.path: {path} holds a failed run ({attrs.get('reason', 'no reason recorded')})")
+    return pos, attrs, want
+
+
+def initial_bed(scene):
+    """(positions in d, provenance) of the bed a scene with initial.state = file starts from.
+
+    The bed is the one the source file recorded at `initial.tap` (default: its last tap).
+    Across models (docs/MODELS.md, "Beds across models"): positions are stored in d by
+    both models, with y above the floor, so an MC bed becomes a DEM bed by the DEM's own
+    scaling by the diameter, at rest (zero velocities, no contact history).  A DEM bed
+    carries contact overlaps of about 1e-4..1e-3 d, which a hard-sphere start refuses: for
+    an MC scene it is made admissible by `simcore.packings.push_apart` (every overlapping
+    pair pushed apart along its line of centres, both spheres by half the gap, until none
+    is left; spheres below the floor lifted onto it).  The provenance says which file (and
+    its SHA-256), which tap, the source model and what the conversion did, including
+    its change of the bulk solids fraction nu (by the consuming scene's observation rule)."""
+    import yaml
+    from analysis.store.catalog import sha256
+    from simcore.observables import observe
+    from simcore.packings import push_apart
+    ini = scene["initial"]
+    path, n = ini["path"], scene["n_particles"]
+    pos, attrs, tap = _read_bed(path, n, ini.get("tap", "last"))
+    try:
+        source_scene = yaml.safe_load(attrs.get("scene", "")) or {}
+    except yaml.YAMLError:
+        source_scene = {}
+    model = str(attrs.get("model", source_scene.get("model", "unknown")))
+    box = source_scene.get("box") or {}
+    lx, lz = float(scene["box"]["lx"]), float(scene["box"]["lz"])
+    if box and (float(box.get("lx", lx)) != lx or float(box.get("lz", lz)) != lz):
+        raise SceneError(f"initial.path: {path} is a bed on a {box.get('lx')} d x {box.get('lz')} d floor, "
+                         f"this scene's box is {lx} d x {lz} d")
+    if not np.all(np.isfinite(pos)):
+        raise SceneError(f"initial.path: {path} holds positions that are not finite numbers")
+    source = {"file": str(path), "sha256": sha256(path), "tap": int(tap), "model": model,
+              "conversion": "none"}
+    if ini.get("from_sweep"):
+        source = {"sweep": ini["from_sweep"], **source}
+    if scene["model"] == "mc" and model == "dem":
+        obs = observation_params(scene)
+        before = observe(pos, obs, 0.0)["nu"]
+        try:
+            pos, passes, largest = push_apart(pos, lx, lz)
+        except ValueError as exc:
+            raise SceneError(f"initial.path: the DEM bed in {path} cannot be made a hard-sphere bed ({exc})") from None
+        after = observe(pos, obs, 0.0)["nu"]
+        source.update(conversion="push_apart", conversion_passes=int(passes),
+                      conversion_largest_overlap=float(largest), conversion_nu_change=float(after - before))
+    return pos, source
+
+
+def bed_provenance(scene):
+    """The scene with `initial.source` filled in (what initial_bed reports) when it starts
+    from a file; unchanged otherwise.  Recorded in the realization file's attributes and
+    the catalog's parameters."""
+    if scene["initial"]["state"] != "file":
+        return scene
+    _, source = initial_bed(scene)
+    return {**scene, "initial": {**scene["initial"], "source": source}}
 
 
 def build_simulation(scene):
@@ -104,9 +187,7 @@ def build_mc(scene) -> mc.MCSimulation:
     ini = scene["initial"]
     positions = None
     if ini["state"] == "file":
-        positions = initial_positions_from_file(ini["path"], scene["n_particles"])
-        if not np.all(np.isfinite(positions)):
-            raise SceneError(f"initial.path: {ini['path']} holds positions that are not finite numbers")
+        positions, _ = initial_bed(scene)
         dmin, ymin = mc.overlap_report(np.array(positions), scene["box"]["lx"], scene["box"]["lz"])
         if dmin < 1.0 - 1e-9 or ymin < 0.5 - 1e-9:
             raise SceneError(f"initial.path: {ini['path']} has overlapping spheres (closest centres "
@@ -173,5 +254,5 @@ def build_dem(scene: dict) -> DEMSimulation:
     params = dem_params(scene)
     positions = None
     if params.initial == "given":
-        positions = initial_positions_from_file(scene["initial"]["path"], params.n)
+        positions, _ = initial_bed(scene)
     return DEMSimulation(params, positions_in_d=positions, observation=observation_params(scene))

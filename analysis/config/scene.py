@@ -205,6 +205,7 @@ def validate(scene: dict) -> dict:
                                      f"this scene has model '{model}'")
     for section in MODEL_SECTIONS.get(model, ()):
         scene.setdefault(section, {})
+    _initial_shorthand(scene)
     bad = [f"  {key}: {value!r} is not a finite number" for key, value in _leaves(scene)
            if isinstance(value, float) and not math.isfinite(value) and (key, value) not in ALLOWED_NON_FINITE]
     if bad:
@@ -217,6 +218,18 @@ def validate(scene: dict) -> dict:
     _as_integers(scene, _schema())
     _check_semantics(scene)
     return scene
+
+
+def _initial_shorthand(scene):
+    """initial: {file: PATH, tap: K} is initial: {state: file, path: PATH, tap: K}, whatever
+    state the scene gave (so `--set initial.file=r.nc` starts any scene from r.nc)."""
+    ini = scene.get("initial")
+    if not isinstance(ini, dict) or "file" not in ini:
+        return
+    path = ini.pop("file")     # it names the state too (overriding a scene's `state: poured`)
+    if "path" in ini and ini["path"] != path:
+        raise SceneError("invalid scene:\n  initial.file: give initial.file or initial.path, not both")
+    ini.update(state="file", path=path)
 
 
 ALLOWED_NON_FINITE = {("settle.beta", math.inf)}   # beta = .inf: only moves that do not raise a sphere
@@ -277,6 +290,9 @@ def _check_semantics(scene):
                 f"lx*lz (square layers of lx x lz spheres); got lx={lx}, lz={lz}, n_particles={n}")
     if ini["state"] == "file" and "path" not in ini:
         raise SceneError("initial.path: required when initial.state is 'file'")
+    for key in ("tap", "from_sweep", "source"):
+        if key in ini and ini["state"] != "file":
+            raise SceneError(f"initial.{key}: only with initial.state 'file' (a bed read from a file)")
     if scene["model"] == "mc":
         tap = scene["tap"]
         if tap["mode"] == "lift":

@@ -27,7 +27,12 @@ properties:
       state: {enum: [poured, crystal, file], default: poured}
       fill_fraction: {type: number, exclusiveMinimum: 0, maximum: 0.35, default: 0.3,
                       description: "solids fraction of the tall region the pour starts from"}
-      path: {type: string, description: "realization file whose final positions start this one (state: file)"}
+      path: {type: string, description: "realization file whose bed starts this one (state: file)"}
+      file: {type: string, description: "shorthand: initial: {file: PATH} is initial: {state: file, path: PATH}"}
+      tap: {anyOf: [{type: integer, minimum: 0, maximum: 100000000}, {const: last}],
+            description: "state file: the tap whose bed is taken (a snapshot the file recorded, or its last tap; default last)"}
+      from_sweep: {type: string, description: "set by the workflow (sweep initial.from_sweep): the sweep the bed comes from"}
+      source: {type: object, description: "recorded by the run, not given: file, sha256, tap, model and conversion of the bed"}
       settle: {type: boolean, default: false, description: "settle a loaded state before tap 1"}
   observe:
     type: object
