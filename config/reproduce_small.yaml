@@ -7,7 +7,9 @@
 #  - MC: lift against dilation at equal potential-energy increase, and poured
 #    against crystal starts (comparisons);
 #  - DEM: taps at Gamma = 0.5 and 2 (nu against taps and against time within a
-#    tap, profiles), and the poured solids fraction against friction.
+#    tap, profiles), and the poured solids fraction against friction;
+#  - DEM taps on MC-poured beds against DEM taps on DEM-poured beds at the same
+#    Gamma (a comparison; each DEM realization starts from the MC bed of its seed).
 sweeps:
   mc_gamma:
     scene: config/scenes/mc_small.yaml          # 288 spheres on 6d x 6d
@@ -50,6 +52,20 @@ sweeps:
     seeds: 4
     taps: 0
     analyses: [nu_vs_parameter]
+  mc_beds_for_dem:               # MC-poured beds of the DEM scene's size: 144 spheres on 6d x 6d
+    scene: config/scenes/mc_small.yaml
+    set: {n_particles: 144}
+    seeds: 4
+    taps: 0
+    analyses: [nu_vs_tap]
+  dem_taps_on_mc_beds:           # the taps of dem_taps, each starting from the MC bed of its seed
+    scene: config/scenes/dem_small.yaml
+    initial: {from_sweep: mc_beds_for_dem, tap: last}
+    sweep:
+      drive.Gamma: [0.5, 2.0]
+    seeds: 4
+    taps: 10
+    analyses: [nu_vs_tap]
 comparisons:
   lift_vs_dilation:
     sweeps: [mc_gamma, mc_dilation]
@@ -57,3 +73,6 @@ comparisons:
   poured_vs_crystal:
     sweeps: [mc_gamma, mc_gamma_crystal]
     title: "MC: poured against crystal starts"
+  dem_on_mc_vs_dem_beds:
+    sweeps: [dem_taps, dem_taps_on_mc_beds]
+    title: "DEM taps on DEM-poured against MC-poured beds, same Gamma"

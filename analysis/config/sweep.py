@@ -143,6 +143,7 @@ class Sweep:
     sets: dict = field(default_factory=dict)     # path pattern -> ["key=value", ...] scene overrides
     seeds: dict = field(default_factory=dict)    # path pattern -> seed
     segments: dict = field(default_factory=dict)  # path pattern -> [(first tap, last tap), ...], one per job
+    beds: dict = field(default_factory=dict)      # path pattern -> (sweep, path pattern) of its twin (initial.from_sweep)
 
     @property
     def swept(self):
@@ -198,15 +199,79 @@ def segment_bounds(taps, per_segment):
     return [(0 if k == 0 else ends[k - 1] + 1, e) for k, e in enumerate(ends)]
 
 
-def load_sweeps(config: dict, seconds_per_tap=None):
-    """Sweeps of a (schema-validated) configuration; every realization's scene is checked."""
+def _bed_order(specs):
+    """Sweep names with every sweep after the sweep its beds come from (initial.from_sweep)."""
+    order, state = [], {}
+
+    def visit(name, chain):
+        if state.get(name) == "done":
+            return
+        if state.get(name) == "visiting":
+            raise SceneError(f"sweeps.{name}.initial.from_sweep: the beds go round in a circle "
+                             f"({' -> '.join(chain + [name])})")
+        state[name] = "visiting"
+        src = (specs[name].get("initial") or {}).get("from_sweep")
+        if src is not None:
+            if src not in specs:
+                raise SceneError(f"sweeps.{name}.initial.from_sweep: no sweep '{src}' in this configuration "
+                                 f"(sweeps: {', '.join(specs)})")
+            visit(src, chain + [name])
+        state[name] = "done"
+        order.append(name)
+
+    for name in specs:
+        visit(name, [])
+    return order
+
+
+def _twin(name, sw, pattern, row, src):
+    """The path pattern of the realization of sweep `src` whose final bed starts the
+    realization `pattern` of `sw`: the same seed and the same value of every swept key
+    the two sweeps share.  None there is, or more than one, is an error naming it."""
+    shared = sorted(set(sw.keys.values()) & set(src.keys.values()))
+    want = {k: path_part(k, _plain(row[c])) for c, k in sw.keys.items() if k in shared}
+    seed = int(row["seed"])
+    by_key = {k: c for c, k in src.keys.items()}
+    hits = [p for p, (_, r) in zip(src.space().instance_patterns, src.table.iterrows())
+            if int(r["seed"]) == seed and all(path_part(k, _plain(r[by_key[k]])) == v for k, v in want.items())]
+    what = ", ".join([f"{k}={v}" for k, v in want.items()] + [f"seed={seed}"])
+    if not hits:
+        raise SceneError(f"sweeps.{name}.initial.from_sweep: realization {pattern} has no twin in sweep "
+                         f"'{src.name}' (no realization with {what}); give '{src.name}' that seed and value, "
+                         f"or drop them from '{name}'")
+    if len(hits) > 1:
+        extra = sorted(set(src.keys.values()) - set(shared))
+        raise SceneError(f"sweeps.{name}.initial.from_sweep: realization {pattern} has {len(hits)} twins in "
+                         f"sweep '{src.name}' ({what}), which also sweeps {', '.join(extra)}: sweep "
+                         f"{'them' if len(extra) > 1 else 'it'} in '{name}' too, or fix {'them' if len(extra) > 1 else 'it'} "
+                         f"in '{src.name}'")
+    return hits[0]
+
+
+def load_sweeps(config: dict, seconds_per_tap=None, realization_path=None):
+    """Sweeps of a (schema-validated) configuration; every realization's scene is checked.
+
+    realization_path(sweep, pattern): the file of a realization (the workflow's path
+    pattern), for sweeps whose beds come from another sweep (initial.from_sweep); without
+    it (cost estimates) a placeholder name stands in."""
     sweeps = {}
     check_config_path("catalog", config.get("catalog", "results/catalog.sqlite"))
-    for name, spec in config.get("sweeps", {}).items():
+    specs = config.get("sweeps", {})
+    realization_path = realization_path or (lambda sweep, pattern: f"{sweep}/{pattern}.nc")
+    for name in _bed_order(specs):
+        spec = specs[name]
         check_config_path(f"sweeps.{name}.scene", spec["scene"])
         for key in spec.get("set") or {}:
             if key in NOT_SWEPT:
                 raise SceneError(f"sweeps.{name}.set.{key}: not a scene override here; use {NOT_SWEPT[key]}")
+        bed = spec.get("initial")
+        if bed:
+            given = [k for k in list(spec.get("set") or {}) + list(spec.get("sweep") or {})
+                     if k in ("initial", "initial.state", "initial.path", "initial.file", "initial.tap",
+                              "initial.from_sweep")]
+            if given:
+                raise SceneError(f"sweeps.{name}.initial.from_sweep: the beds come from sweep "
+                                 f"'{bed['from_sweep']}'; {', '.join(given)} cannot be set or swept as well")
         try:
             swept = {k: expand_values(v, k) for k, v in (spec.get("sweep") or {}).items()}
             for k, values in swept.items():
@@ -230,16 +295,42 @@ def load_sweeps(config: dict, seconds_per_tap=None):
         space = sw.space()
         for pattern, (_, row) in zip(space.instance_patterns, table.iterrows()):
             sets = _overrides(_scene_sets(sw.fixed, sw.point_of(row)))
+            if bed:
+                src = sweeps[bed["from_sweep"]]
+                twin = _twin(name, sw, pattern, row, src)
+                sw.beds[pattern] = (src.name, twin)
+                sets += _overrides({"initial.state": "file", "initial.path": realization_path(src.name, twin),
+                                    "initial.tap": bed.get("tap", "last"), "initial.from_sweep": src.name})
             try:
                 scene = load(spec["scene"], sets)
             except SceneError as exc:
                 raise SceneError(f"sweep '{name}', realization {pattern}: {exc}") from None
+            if bed:
+                _check_bed(name, pattern, scene, src, twin, bed.get("tap", "last"))
             sw.scenes[pattern], sw.sets[pattern], sw.seeds[pattern] = scene, sets, int(row["seed"])
             sw.segments[pattern] = segment_bounds(sw.taps, segment_taps(spec.get("segment", config.get("segment")),
                                                                         scene, seconds_per_tap))
             sw.model = scene["model"]
         sweeps[name] = sw
-    return sweeps
+    return {name: sweeps[name] for name in specs}      # in the configuration's order
+
+
+def _check_bed(name, pattern, scene, src, twin, tap):
+    """A twin's bed must fit the consumer's scene: the same number of spheres and floor,
+    and the tap asked for among the taps its file will record."""
+    other = src.scenes[twin]
+    where = f"sweeps.{name}.initial.from_sweep: realization {pattern}"
+    if other["n_particles"] != scene["n_particles"]:
+        raise SceneError(f"{where}: its twin {src.name}/{twin} has {other['n_particles']} spheres, "
+                         f"this scene {scene['n_particles']}")
+    if (other["box"]["lx"], other["box"]["lz"]) != (scene["box"]["lx"], scene["box"]["lz"]):
+        raise SceneError(f"{where}: its twin {src.name}/{twin} is on a {other['box']['lx']} d x "
+                         f"{other['box']['lz']} d floor, this scene on {scene['box']['lx']} d x {scene['box']['lz']} d")
+    if tap != "last":
+        recorded = sorted({t for t in other["observe"]["snapshots"] if t <= src.taps} | {src.taps})
+        if int(tap) not in recorded:
+            raise SceneError(f"sweeps.{name}.initial.tap: {tap} is not recorded by sweep '{src.name}' "
+                             f"(its files keep the taps {recorded}: observe.snapshots and the last tap)")
 
 
 def load_config(path, seconds_per_tap=None):

@@ -16,8 +16,6 @@ try:
     # each configuration file again with ours, which refuses that (and oversized, aliased input)
     for _configfile in workflow.configfiles:
         read_yaml_file(_configfile, "configuration file")
-    # every realization's scene is validated here, before any job runs
-    SWEEPS = load_sweeps(config, seconds_per_tap) if "sweeps" in config else {}
 except SceneError as exc:
     raise WorkflowError(str(exc))
 
@@ -35,6 +33,13 @@ REPORT = "results/report.md"
 CATALOG_CSV = "results/catalog.csv"
 WORKPRECISION_SUMMARY = "results/workprecision/summary.yaml"
 LOGS = "results/logs"
+try:
+    # every realization's scene is validated here, before any job runs; a sweep whose beds
+    # come from another sweep (initial.from_sweep) names its twins' realization files
+    SWEEPS = load_sweeps(config, seconds_per_tap,
+                         lambda sweep, point: REALIZATION.format(sweep=sweep, point=point)) if "sweeps" in config else {}
+except SceneError as exc:
+    raise WorkflowError(str(exc))
 # jobs run the installation that runs this workflow, never whatever `taprelax` is first on PATH
 TAPRELAX = f"{shlex.quote(sys.executable)} -m analysis.cli"
 # how often each job output has failed: a failed realization is written as a file with
@@ -128,6 +133,15 @@ def simulate_args(wc):
              f"--swept {q(','.join(sw.keys.values()))}", "--record-failure",
              "--resume"]   # a rerun continues from the progress a killed or failed job saved (OUT.parts/)
     return " ".join(args)
+
+
+def twin_bed(wc):
+    """The realization file whose bed starts this realization (initial.from_sweep), for its
+    first segment: Snakemake runs the twin first, and a changed twin reruns the consumer."""
+    twin = SWEEPS[wc.sweep].beds.get(wc.point)
+    if twin is None or int(wc.first) != 0:
+        return []
+    return [REALIZATION.format(sweep=twin[0], point=twin[1])]
 
 
 def failures_of(wc):

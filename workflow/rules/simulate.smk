@@ -14,6 +14,7 @@ rule simulate_mc:
     input:
         scene=lambda wc: SWEEPS[wc.sweep].scene_path,
         previous=previous_segment,
+        bed=twin_bed,
     output:
         SEGMENT,
     log:

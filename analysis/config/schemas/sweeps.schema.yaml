@@ -54,6 +54,18 @@ properties:
             - {type: integer, minimum: 1, description: "seeds 0 .. seeds-1"}
             - {type: array, items: {type: integer, minimum: 0}, minItems: 1, uniqueItems: true}
         taps: {type: integer, minimum: 0}
+        initial:
+          type: object
+          description: >
+            beds from another sweep: every realization starts from the bed of its twin in
+            sweep `from_sweep` (the same seed and the same value of every swept key the two
+            sweeps share), at tap `tap` (last, or a tap its files record); across models the
+            bed is converted (docs/MODELS.md, "Beds across models")
+          additionalProperties: false
+          required: [from_sweep]
+          properties:
+            from_sweep: {type: string}
+            tap: {anyOf: [{type: integer, minimum: 0}, {const: last}]}
         segment: {$ref: "#/$defs/segment"}
         options:
           type: object
