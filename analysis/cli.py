@@ -138,6 +138,9 @@ def _catalog(args):
     if args.datasets:
         _show(cat.datasets(), args.format)
         return
+    if args.adaptive:
+        _show(cat.adaptive_points(args.sweep), args.format)
+        return
     cols = [c for c in args.columns.split(",") if c] if args.columns else None
     status = ("running", "partial") if args.in_progress else args.status
     if args.in_progress and cols is None:
@@ -179,6 +182,27 @@ def _plan(args):
     print(f"total: {table['realizations'].sum()} realizations in {table['jobs'].sum()} jobs, "
           f"{table['core_hours'].sum():.3g} core-hours, longest job {table['longest_job_hours'].max():.3g} h, "
           f"disk at most {table['disk_GB'].sum():.3g} GB (uncompressed bound)")
+
+
+def _adaptive_round(args):
+    """One decision of an adaptive sweep (a Snakemake checkpoint's job): the error reached
+    by the point's seeds so far, and whether the next round is wanted."""
+    import json
+    from pathlib import Path
+    from analysis.stats.adaptive import decide
+    from analysis.store.files import write_text_atomic
+    import yaml
+    until = json.loads(args.until)
+    next_exist = bool(args.next) and all(Path(f).exists() for f in args.next)
+    d = decide(args.files, until, args.max, next_exist=next_exist)
+    d.update(sweep=args.sweep, point=args.point, round=args.round, point_values=json.loads(args.point_values))
+    if args.catalog:
+        from analysis.store.catalog import Catalog
+        Catalog(args.catalog).adaptive_decision(args.sweep, args.point, args.round, d)
+    write_text_atomic(args.out, yaml.safe_dump(d, sort_keys=False))
+    state = "met" if d["met"] else ("max reached, NOT met" if d["hit_max"] else "not met")
+    print(f"{args.sweep} {args.point} round {args.round}: {d['seeds']} seeds, error {d['error']:.3g} "
+          f"(target {d['target']:g}): {state}{'; next round' if d['more'] else ''}")
 
 
 SEED_MAX = 2**63 - 1
@@ -246,6 +270,8 @@ def main(argv=None):
                    help="scene key equal to a value, e.g. --where drive.Gamma=2 (repeatable)")
     p.add_argument("--columns", help="comma-separated columns to show (any scene key too)")
     p.add_argument("--datasets", action="store_true", help="list derived datasets instead")
+    p.add_argument("--adaptive", action="store_true",
+                   help="list the points of adaptive sweeps instead: seeds used, error reached, met, hit_max")
     p.add_argument("--sync", action="store_true", help="first re-check complete rows against their files")
     p.add_argument("--format", choices=["table", "csv", "json"], default="table")
     p.set_defaults(func=_catalog)
@@ -256,6 +282,19 @@ def main(argv=None):
     p.add_argument("--where", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--out", required=True)
     p.set_defaults(func=_pull)
+
+    p = sub.add_parser("adaptive-round", help="(workflow) decide after a round of an adaptive sweep's seeds")
+    p.add_argument("files", nargs="+", help="the point's realization files so far")
+    p.add_argument("--until", required=True, help="the target, as JSON (the sweep's seeds.until)")
+    p.add_argument("--max", type=int, required=True, help="the most seeds the point may run")
+    p.add_argument("--next", nargs="*", default=[], help="the next round's realization files (kept once they exist)")
+    p.add_argument("--round", type=int, required=True)
+    p.add_argument("--sweep", required=True)
+    p.add_argument("--point", required=True)
+    p.add_argument("--point-values", default="{}", help="the point's swept values, as JSON {column: value}")
+    p.add_argument("--catalog")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=_adaptive_round)
 
     p = sub.add_parser("plan", help="estimate the cost of a sweep configuration before running it")
     p.add_argument("config", help="sweep configuration YAML (e.g. config/paper_mc.yaml)")

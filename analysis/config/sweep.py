@@ -144,6 +144,14 @@ class Sweep:
     seeds: dict = field(default_factory=dict)    # path pattern -> seed
     segments: dict = field(default_factory=dict)  # path pattern -> [(first tap, last tap), ...], one per job
     beds: dict = field(default_factory=dict)      # path pattern -> (sweep, path pattern) of its twin (initial.from_sweep)
+    adaptive: dict = None                          # seeds: {min, max, batch, until} (analysis.stats.adaptive)
+    points: dict = field(default_factory=dict)    # adaptive: point name -> {seed: path pattern}
+
+    def rounds(self):
+        """Adaptive sweeps: the seeds of each round."""
+        from analysis.stats.adaptive import rounds
+        a = self.adaptive
+        return rounds(a["min"], a["max"], a["batch"])
 
     @property
     def swept(self):
@@ -282,6 +290,10 @@ def load_sweeps(config: dict, seconds_per_tap=None, realization_path=None):
         keys = list(swept)
         cols = column_names(keys)
         seeds = spec["seeds"]
+        adaptive = seeds if isinstance(seeds, dict) else None
+        if adaptive:
+            _check_adaptive(name, spec, adaptive)
+            seeds = adaptive["max"]           # every seed a point may come to run
         seeds = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
         total = math.prod(len(v) for v in swept.values()) * len(seeds)
         if total > MAX_REALIZATIONS:
@@ -292,11 +304,17 @@ def load_sweeps(config: dict, seconds_per_tap=None, realization_path=None):
         sw = Sweep(name=name, scene_path=spec["scene"], fixed=dict(spec.get("set") or {}),
                    keys={c: k for k, c in cols.items()}, table=table, taps=spec["taps"],
                    analyses=list(spec.get("analyses", ["nu_vs_tap"])), options=dict(spec.get("options") or {}))
+        sw.adaptive = adaptive
         space = sw.space()
         for pattern, (_, row) in zip(space.instance_patterns, table.iterrows()):
+            if adaptive:
+                sw.points.setdefault(point_name(pattern), {})[int(row["seed"])] = pattern
             sets = _overrides(_scene_sets(sw.fixed, sw.point_of(row)))
             if bed:
                 src = sweeps[bed["from_sweep"]]
+                if src.adaptive:
+                    raise SceneError(f"sweeps.{name}.initial.from_sweep: '{src.name}' is adaptive (its seeds depend "
+                                     "on its results); take beds from a sweep with a seed count")
                 twin = _twin(name, sw, pattern, row, src)
                 sw.beds[pattern] = (src.name, twin)
                 sets += _overrides({"initial.state": "file", "initial.path": realization_path(src.name, twin),
@@ -313,6 +331,31 @@ def load_sweeps(config: dict, seconds_per_tap=None, realization_path=None):
             sw.model = scene["model"]
         sweeps[name] = sw
     return {name: sweeps[name] for name in specs}      # in the configuration's order
+
+
+def point_name(pattern):
+    """The swept point of a realization's path pattern (`gamma~0.2/seed~3` -> `gamma~0.2`;
+    `all` when nothing is swept)."""
+    head = pattern.rsplit("/", 1)[0] if "/" in pattern else ""
+    return head or "all"
+
+
+def _check_adaptive(name, spec, a):
+    where = f"sweeps.{name}.seeds"
+    if a["max"] < a["min"]:
+        raise SceneError(f"{where}: max ({a['max']}) is below min ({a['min']})")
+    if a["max"] > MAX_REALIZATIONS:
+        raise SceneError(f"{where}.max: at most {MAX_REALIZATIONS}")
+    of = a["until"].get("of", "nu")
+    if isinstance(of, dict) and of["mean_last"] > spec["taps"] + 1:
+        raise SceneError(f"{where}.until.of.mean_last: {of['mean_last']} taps, the sweep has {spec['taps']} "
+                         f"(and tap 0)")
+    if of == "nu_inf" and spec["taps"] < 3:
+        raise SceneError(f"{where}.until.of: nu_inf needs a fit over at least 3 taps, the sweep has {spec['taps']}")
+    if "voronoi" in spec.get("analyses", []):
+        raise SceneError(f"sweeps.{name}.analyses: voronoi is not available for an adaptive sweep (give a seed count)")
+    if spec.get("initial"):
+        raise SceneError(f"sweeps.{name}: an adaptive sweep cannot take its beds from another sweep (give a seed count)")
 
 
 def _check_bed(name, pattern, scene, src, twin, tap):

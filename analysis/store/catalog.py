@@ -34,6 +34,9 @@ CREATE TABLE IF NOT EXISTS realizations (
     code_version TEXT, checksum TEXT, updated TEXT);
 CREATE TABLE IF NOT EXISTS failures (
     path TEXT PRIMARY KEY, count INTEGER, reason TEXT, updated TEXT);
+CREATE TABLE IF NOT EXISTS adaptive (
+    sweep TEXT, point TEXT, round INTEGER, seeds INTEGER, error REAL, target REAL, met INTEGER,
+    hit_max INTEGER, more INTEGER, core_hours REAL, updated TEXT, PRIMARY KEY (sweep, point));
 CREATE TABLE IF NOT EXISTS datasets (
     path TEXT PRIMARY KEY, kind TEXT, sweep TEXT, n_inputs INTEGER, checksum TEXT,
     code_version TEXT, updated TEXT);
@@ -222,6 +225,30 @@ class Catalog:
         with closing(self._connect()) as db:
             rows = dict(db.execute("SELECT path, point FROM realizations").fetchall())
         return {p: json.loads(rows[self._key(p)]) for p in paths}
+
+    def adaptive_decision(self, sweep, point, round_, decision):
+        """The decision after round `round_` of an adaptive point (analysis.stats.adaptive):
+        seeds used, error reached, whether the target is met or the point hit `max`."""
+        error = decision["error"] if math.isfinite(decision["error"]) else None
+        with closing(self._connect()) as db, db:
+            db.executescript(SCHEMA)      # a catalog made before adaptive sweeps existed
+            db.execute("INSERT OR REPLACE INTO adaptive VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                       (sweep, point, int(round_), int(decision["seeds"]), error, float(decision["target"]),
+                        int(decision["met"]), int(decision["hit_max"]), int(decision["more"]),
+                        float(decision["core_hours"]), _now()))
+
+    def adaptive_points(self, sweep=None):
+        """The adaptive points as a DataFrame: sweep, point, round, seeds, error, target, met,
+        hit_max (the point stopped at `max` without meeting its target), more, core_hours."""
+        with closing(self._connect()) as db:
+            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+            if "adaptive" not in tables:
+                return pd.DataFrame(columns=["sweep", "point", "round", "seeds", "error", "target", "met",
+                                             "hit_max", "more", "core_hours", "updated"])
+            query, args = "SELECT * FROM adaptive", []
+            if sweep:
+                query, args = query + " WHERE sweep=?", [sweep]
+            return pd.read_sql_query(query + " ORDER BY sweep, point", db, params=args)
 
     def datasets(self):
         with closing(self._connect()) as db:

@@ -1,6 +1,7 @@
 rule aggregate:
     input:
-        lambda wc: realization_files(wc.sweep),
+        # an adaptive sweep: its points' files, which list the realizations each point ran
+        lambda wc: adaptive_points(wc.sweep) or realization_files(wc.sweep),
     output:
         ENSEMBLE,
     log:
@@ -9,6 +10,8 @@ rule aggregate:
         "../envs/taprelax.yaml"
     params:
         table=lambda wc: SWEEPS[wc.sweep].table,
+        adaptive=lambda wc: bool(SWEEPS[wc.sweep].adaptive),
+        rows=lambda wc: {REALIZATION.format(sweep=wc.sweep, point=p): i for i, p in enumerate(SWEEPS[wc.sweep].scenes)},
         analyses=lambda wc: SWEEPS[wc.sweep].analyses,
         catalog=CATALOG,
     script:

@@ -33,6 +33,8 @@ REPORT = "results/report.md"
 CATALOG_CSV = "results/catalog.csv"
 WORKPRECISION_SUMMARY = "results/workprecision/summary.yaml"
 LOGS = "results/logs"
+ADAPTIVE_ROUND = "results/adaptive/{sweep}/{apoint}/round~{k}.yaml"   # decision after a round of seeds
+ADAPTIVE_POINT = "results/adaptive/{sweep}/{apoint}/seeds.yaml"      # the seeds a point used, its error
 try:
     # every realization's scene is validated here, before any job runs; a sweep whose beds
     # come from another sweep (initial.from_sweep) names its twins' realization files
@@ -80,7 +82,15 @@ def previous_segment(wc):
 
 
 def realization_files(sweep):
+    """Every realization file of a sweep (of an adaptive sweep: every one it may come to run;
+    the ones it did run are listed in its points' ADAPTIVE_POINT files)."""
     return [REALIZATION.format(sweep=sweep, point=p) for p in SWEEPS[sweep].scenes]
+
+
+def adaptive_points(sweep):
+    """The point files of an adaptive sweep (none for a sweep with a seed count)."""
+    sw = SWEEPS[sweep]
+    return [ADAPTIVE_POINT.format(sweep=sweep, apoint=a) for a in sw.points] if sw.adaptive else []
 
 
 def ensemble_files():
@@ -99,7 +109,9 @@ def comparison_outputs():
 
 
 def all_realizations():
-    return [f for name in SWEEPS for f in realization_files(name)]
+    """What the catalog export waits for: every realization file of the sweeps with a seed
+    count, and the point files of the adaptive sweeps (which wait for theirs)."""
+    return [f for name in SWEEPS for f in (adaptive_points(name) or realization_files(name))]
 
 
 def figure_targets():

@@ -53,6 +53,32 @@ properties:
           oneOf:
             - {type: integer, minimum: 1, description: "seeds 0 .. seeds-1"}
             - {type: array, items: {type: integer, minimum: 0}, minItems: 1, uniqueItems: true}
+            - type: object
+              description: >
+                adaptive: `min` seeds per point, then `batch` more at the points whose target
+                does not hold yet, up to `max` (seeds 0 .. max-1, in order)
+              additionalProperties: false
+              required: [min, max, batch, until]
+              properties:
+                min: {type: integer, minimum: 2}
+                max: {type: integer, minimum: 2}
+                batch: {type: integer, minimum: 1}
+                until:
+                  type: object
+                  additionalProperties: false
+                  required: [standard_error]
+                  properties:
+                    standard_error: {type: number, exclusiveMinimum: 0}
+                    of:
+                      description: "nu (at the last tap), nu_inf (KWW fit) or {mean_last: K}"
+                      oneOf:
+                        - {enum: [nu, nu_inf]}
+                        - type: object
+                          additionalProperties: false
+                          required: [mean_last]
+                          properties:
+                            mean_last: {type: integer, minimum: 1}
+                    at: {const: last_tap}
         taps: {type: integer, minimum: 0}
         initial:
           type: object
