@@ -182,6 +182,12 @@ def _plan(args):
     print(f"total: {table['realizations'].sum()} realizations in {table['jobs'].sum()} jobs, "
           f"{table['core_hours'].sum():.3g} core-hours, longest job {table['longest_job_hours'].max():.3g} h, "
           f"disk at most {table['disk_GB'].sum():.3g} GB (uncompressed bound)")
+    adaptive = table[table["core_hours_max"] > table["core_hours"]]
+    for _, r in adaptive.iterrows():
+        pilot = (f", {r['core_hours_pilot']:.3g} by the errors of the run so far"
+                 if r["core_hours_pilot"] == r["core_hours_pilot"] else "")
+        print(f"{r['sweep']}: adaptive, {r['core_hours']:.3g} core-hours at min seeds, "
+              f"{r['core_hours_max']:.3g} at max{pilot}")
 
 
 def _adaptive_round(args):

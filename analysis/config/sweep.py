@@ -145,11 +145,11 @@ class Sweep:
     segments: dict = field(default_factory=dict)  # path pattern -> [(first tap, last tap), ...], one per job
     beds: dict = field(default_factory=dict)      # path pattern -> (sweep, path pattern) of its twin (initial.from_sweep)
     adaptive: dict = None                          # seeds: {min, max, batch, until} (analysis.stats.adaptive)
+    adaptive_key: str = ""                         # names the decisions of this spec (adaptive_key)
     points: dict = field(default_factory=dict)    # adaptive: point name -> {seed: path pattern}
 
     def rounds(self):
         """Adaptive sweeps: the seeds of each round."""
-        from analysis.stats.adaptive import rounds
         a = self.adaptive
         return rounds(a["min"], a["max"], a["batch"])
 
@@ -305,6 +305,8 @@ def load_sweeps(config: dict, seconds_per_tap=None, realization_path=None):
                    keys={c: k for k, c in cols.items()}, table=table, taps=spec["taps"],
                    analyses=list(spec.get("analyses", ["nu_vs_tap"])), options=dict(spec.get("options") or {}))
         sw.adaptive = adaptive
+        if adaptive:
+            sw.adaptive_key = adaptive_key(spec, config)
         space = sw.space()
         for pattern, (_, row) in zip(space.instance_patterns, table.iterrows()):
             if adaptive:
@@ -331,6 +333,33 @@ def load_sweeps(config: dict, seconds_per_tap=None, realization_path=None):
             sw.model = scene["model"]
         sweeps[name] = sw
     return {name: sweeps[name] for name in specs}      # in the configuration's order
+
+
+def rounds(min_seeds, max_seeds, batch):
+    """The seeds of each round of an adaptive sweep: 0..min-1, then `batch` more each round, up to max."""
+    out = [list(range(min_seeds))]
+    start = min_seeds
+    while start < max_seeds:
+        out.append(list(range(start, min(start + batch, max_seeds))))
+        start += batch
+    return out
+
+
+def adaptive_key(spec, config):
+    """A short name of everything an adaptive sweep's decisions depend on (the sweep's spec
+    but its analyses, the scene file's text, the segment rule): the decisions live under it,
+    so a changed target, `taps` or scene gives decisions Snakemake has not made yet (a
+    checkpoint whose old output exists would be read before it is rerun)."""
+    import hashlib
+    import json
+    keep = {k: v for k, v in spec.items() if k not in ("analyses", "options")}
+    try:
+        with open(spec["scene"], "rb") as fh:
+            scene_text = hashlib.sha256(fh.read()).hexdigest()
+    except OSError:
+        scene_text = ""
+    text = json.dumps([keep, scene_text, config.get("segment")], sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 def point_name(pattern):

@@ -40,6 +40,8 @@ def write_report(sweeps, out, outputs, catalog=None, files=None, comparisons=Non
         if ensembles and name in ensembles and Path(ensembles[name]).exists():
             with xr.open_dataset(ensembles[name]) as ens:
                 n_missing, missing = int(ens.attrs.get("n_missing", 0)), ens.attrs.get("missing_realizations", "")
+                adaptive = _adaptive_lines(ens) if "adaptive_seeds" in ens else []
+            lines += adaptive
             if n_missing:
                 lines += [f"**{n_missing} realization(s) did not finish and are left out** of every number "
                           "below (a rerun retries them):", ""] + [f"- `{m}`" for m in missing.splitlines()] + [""]
@@ -53,3 +55,23 @@ def write_report(sweeps, out, outputs, catalog=None, files=None, comparisons=Non
         for name, (fig, data) in comparisons.items():
             lines += [f"### {name}", "", f"![{name}]({link(fig)})", "", f"Dataset: `{link(data)}`", ""]
     return "\n".join(lines) + "\n"
+
+
+def _adaptive_lines(ens):
+    """Per point of an adaptive sweep: seeds used, error reached, cost; flagged where it
+    stopped at `max` seeds without meeting its target."""
+    dims = list(ens["adaptive_seeds"].dims)
+    table = ens[["adaptive_seeds", "adaptive_error", "adaptive_target", "adaptive_met", "adaptive_hit_max",
+                 "adaptive_core_hours"]].load().to_dataframe().reset_index()
+    flagged = int(table["adaptive_hit_max"].sum())
+    lines = [f"Adaptive ensemble: {ens.attrs.get('adaptive_target', '')}; seeds added in rounds only where "
+             "the target did not hold." + (f" **{flagged} point(s) stopped at the most seeds allowed without "
+                                            "meeting the target (flagged below).**" if flagged else ""), "",
+             "| " + " | ".join(dims + ["seeds", "standard error", "target", "met", "core-hours"]) + " |",
+             "|" + "---|" * (len(dims) + 5)]
+    for _, r in table.iterrows():
+        met = "yes" if r["adaptive_met"] else ("**no: max seeds reached**" if r["adaptive_hit_max"] else "no")
+        lines.append("| " + " | ".join([f"{r[d]:g}" if isinstance(r[d], float) else str(r[d]) for d in dims]
+                                       + [str(int(r["adaptive_seeds"])), f"{r['adaptive_error']:.3g}",
+                                          f"{r['adaptive_target']:g}", met, f"{r['adaptive_core_hours']:.3g}"]) + " |")
+    return lines + [""]

@@ -129,14 +129,29 @@ def state_bytes(scene):
 
 
 def plan(config_path, db=None):
-    """Per sweep: realizations, jobs (segments), core-hours, the longest job, and disk."""
-    from analysis.config.sweep import load_config
+    """Per sweep: realizations, jobs (segments), core-hours, the longest job, and disk.
+
+    An adaptive sweep (seeds: {min, max, ...}) is counted at `min` seeds per point (what
+    runs first, what `snakemake -n` shows); `core_hours_max` is its cost at `max`, and
+    `core_hours_pilot` an estimate from the error its points reached so far (the catalog's
+    adaptive table: the seeds M a point needs grow as (error / target)^2 (M - 1) + 1,
+    within [min, max]), when the catalog has run it before."""
+    from analysis.config.sweep import load_config, point_name
     _, sweeps = load_config(config_path, seconds_per_tap)
     rows = []
     for name, sw in sweeps.items():
         seconds, longest, disk, jobs = 0.0, 0.0, 0.0, 0
+        at_max, per_point = 0.0, {}
         source = "throughput model"
+        first = set(sw.rounds()[0]) if sw.adaptive else None
         for pattern, scene in sw.scenes.items():
+            cost = (measured_seconds_per_tap(db, scene["model"], scene["n_particles"]) or 0.0) * (sw.taps + 1) \
+                or realization_seconds(scene, sw.taps)
+            at_max += cost
+            if sw.adaptive:
+                per_point.setdefault(point_name(pattern), []).append(cost)
+                if sw.seeds[pattern] not in first:
+                    continue
             segments = sw.segments[pattern]
             jobs += len(segments)
             measured = measured_seconds_per_tap(db, scene["model"], scene["n_particles"])
@@ -149,10 +164,35 @@ def plan(config_path, db=None):
                 longest = max(longest, max(segment_seconds(scene, a, b) for a, b in segments))
             # the realization file, its segment files (the same taps again) and each segment's state
             disk += 2 * realization_bytes(scene, sw.taps) + (len(segments) - 1) * state_bytes(scene)
-        rows.append({"sweep": name, "model": sw.model, "realizations": len(sw.scenes), "taps": sw.taps,
-                     "jobs": jobs, "core_hours": seconds / 3600.0, "longest_job_hours": longest / 3600.0,
-                     "disk_GB": disk / 1e9, "estimate": source})
+        rows.append({"sweep": name, "model": sw.model,
+                     "realizations": len(first) * len(sw.points) if sw.adaptive else len(sw.scenes),
+                     "taps": sw.taps, "jobs": jobs, "core_hours": seconds / 3600.0,
+                     "core_hours_max": at_max / 3600.0,
+                     "core_hours_pilot": _pilot(db, sw, per_point) if sw.adaptive else float("nan"),
+                     "longest_job_hours": longest / 3600.0, "disk_GB": disk / 1e9, "estimate": source})
     return pd.DataFrame(rows)
+
+
+def _pilot(db, sw, per_point):
+    """Core-hours of an adaptive sweep estimated from the errors its points reached in an
+    earlier run (the catalog's adaptive table), or NaN when it has not run."""
+    if not db or not Path(db).exists():
+        return float("nan")
+    from analysis.store.catalog import Catalog
+    done = Catalog(db, create=False).adaptive_points(sw.name)
+    if not len(done):
+        return float("nan")
+    a, total = sw.adaptive, 0.0
+    by_point = {r["point"]: r for _, r in done.iterrows()}
+    for point, costs in per_point.items():
+        r = by_point.get(point)
+        if r is None or r["error"] is None or not math.isfinite(float(r["error"])) or r["seeds"] < 2:
+            need = a["max"] if r is not None else a["min"]
+        else:
+            need = math.ceil((float(r["error"]) / a["until"]["standard_error"]) ** 2 * (r["seeds"] - 1) + 1)
+        need = min(max(need, a["min"]), a["max"])
+        total += sum(costs[:need])
+    return total / 3600.0
 
 
 def slurm_runtime_minutes(scene, first, last):

@@ -21,17 +21,8 @@ import math
 import numpy as np
 import xarray as xr
 
+from analysis.config.sweep import rounds  # noqa: F401  (the seeds of each round)
 from analysis.stats.ensemble import standard_error
-
-
-def rounds(min_seeds, max_seeds, batch):
-    """The seeds of each round: 0..min-1, then `batch` more each round, up to max."""
-    out = [list(range(min_seeds))]
-    start = min_seeds
-    while start < max_seeds:
-        out.append(list(range(start, min(start + batch, max_seeds))))
-        start += batch
-    return out
 
 
 def describe(until):

@@ -39,11 +39,21 @@ def last_round(wc):
     checkpoint: Snakemake runs it, then calls this again)."""
     sw = SWEEPS[wc.sweep]
     for k in range(len(sw.rounds())):
-        path = checkpoints.adaptive_round.get(sweep=wc.sweep, apoint=wc.apoint, k=k).output[0]
+        path = checkpoints.adaptive_round.get(sweep=wc.sweep, akey=wc.akey, apoint=wc.apoint, k=k).output[0]
         with open(path) as fh:
             if not yaml.safe_load(fh)["more"]:
                 return {"last": path, "realizations": round_files(wc.sweep, wc.apoint, k)}
     raise WorkflowError(f"{wc.sweep} {wc.apoint}: the last round still asks for more seeds")
+
+
+def adaptive_round_args(wc):
+    """The decision's command-line arguments, every value quoted for the shell."""
+    sw, q = SWEEPS[wc.sweep], shlex.quote
+    args = [f"--until {q(json.dumps(sw.adaptive['until'], sort_keys=True))}", f"--max {int(sw.adaptive['max'])}",
+            "--next " + " ".join(q(f) for f in next_round_files(wc)), f"--round {int(wc.k)}",
+            f"--sweep {q(wc.sweep)}", f"--point {q(wc.apoint)}",
+            f"--point-values {q(json.dumps(point_values(wc.sweep, wc.apoint)))}"]
+    return " ".join(args)
 
 
 checkpoint adaptive_round:
@@ -52,24 +62,20 @@ checkpoint adaptive_round:
     output:
         ADAPTIVE_ROUND,
     log:
-        log("adaptive", "{sweep}", "{apoint}", "round~{k}"),
+        log("adaptive", "{sweep}", "{akey}", "{apoint}", "round~{k}"),
     localrule: True
     conda:
         "../envs/taprelax.yaml"
     wildcard_constraints:
         sweep=sweeps_of(),
+        akey=r"[0-9a-f]{12}",
         apoint=".+",
         k=r"\d+",
     params:
-        until=lambda wc: shlex.quote(json.dumps(SWEEPS[wc.sweep].adaptive["until"], sort_keys=True)),
-        max=lambda wc: SWEEPS[wc.sweep].adaptive["max"],
-        next=lambda wc: " ".join(shlex.quote(f) for f in next_round_files(wc)),
-        values=lambda wc: shlex.quote(json.dumps(point_values(wc.sweep, wc.apoint))),
+        args=adaptive_round_args,
         catalog=CATALOG,
     shell:
-        "{TAPRELAX} adaptive-round {input:q} --until {params.until} --max {params.max} --next {params.next} "
-        "--round {wildcards.k} --point-values {params.values} --sweep {wildcards.sweep:q} --point {wildcards.apoint:q} "
-        "--catalog {params.catalog:q} --out {output:q} > {log:q} 2>&1"
+        "{TAPRELAX} adaptive-round {input:q} {params.args} --catalog {params.catalog:q} --out {output:q} > {log:q} 2>&1"
 
 
 rule adaptive_point:
@@ -78,10 +84,11 @@ rule adaptive_point:
     output:
         ADAPTIVE_POINT,
     log:
-        log("adaptive", "{sweep}", "{apoint}", "seeds"),
+        log("adaptive", "{sweep}", "{akey}", "{apoint}", "seeds"),
     localrule: True
     wildcard_constraints:
         sweep=sweeps_of(),
+        akey=r"[0-9a-f]{12}",
         apoint=".+",
     shell:
         "cp {input.last:q} {output:q} 2> {log:q}"

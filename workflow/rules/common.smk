@@ -33,8 +33,9 @@ REPORT = "results/report.md"
 CATALOG_CSV = "results/catalog.csv"
 WORKPRECISION_SUMMARY = "results/workprecision/summary.yaml"
 LOGS = "results/logs"
-ADAPTIVE_ROUND = "results/adaptive/{sweep}/{apoint}/round~{k}.yaml"   # decision after a round of seeds
-ADAPTIVE_POINT = "results/adaptive/{sweep}/{apoint}/seeds.yaml"      # the seeds a point used, its error
+# an adaptive sweep's decisions, under a key of everything they depend on (sweep.adaptive_key)
+ADAPTIVE_ROUND = "results/adaptive/{sweep}/{akey}/{apoint}/round~{k}.yaml"   # decision after a round of seeds
+ADAPTIVE_POINT = "results/adaptive/{sweep}/{akey}/{apoint}/seeds.yaml"      # the seeds a point used, its error
 try:
     # every realization's scene is validated here, before any job runs; a sweep whose beds
     # come from another sweep (initial.from_sweep) names its twins' realization files
@@ -90,7 +91,7 @@ def realization_files(sweep):
 def adaptive_points(sweep):
     """The point files of an adaptive sweep (none for a sweep with a seed count)."""
     sw = SWEEPS[sweep]
-    return [ADAPTIVE_POINT.format(sweep=sweep, apoint=a) for a in sw.points] if sw.adaptive else []
+    return [ADAPTIVE_POINT.format(sweep=sweep, akey=sw.adaptive_key, apoint=a) for a in sw.points] if sw.adaptive else []
 
 
 def ensemble_files():
