@@ -7,11 +7,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pytest
 import xarray as xr
 import yaml
 
 from analysis.cli import main
-from analysis.stats.adaptive import rounds
+from analysis.stats.adaptive import quantity_error, rounds
 from analysis.store.catalog import Catalog
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -42,6 +44,20 @@ def seed_files(workdir, gamma):
 def test_rounds_of_seeds():
     assert rounds(4, 64, 4)[:3] == [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, 11]] and len(rounds(4, 64, 4)) == 16
     assert rounds(2, 5, 2) == [[0, 1], [2, 3], [4]]
+
+
+def test_the_target_quantities_nu_at_the_last_tap_mean_of_the_last_taps_and_fitted_nu_inf():
+    rng = np.random.default_rng(0)
+    taps = np.arange(41)
+    nu = 0.60 - 0.02 * np.exp(-(taps / 10.0) ** 0.8) + rng.normal(0, 0.002, (8, taps.size))   # 8 seeds
+    last = quantity_error(nu, taps, {"standard_error": 1e-3, "of": "nu"})
+    assert last == pytest.approx(np.std(nu[:, -1]) / np.sqrt(7))          # sigma / sqrt(M - 1)
+    window = quantity_error(nu, taps, {"standard_error": 1e-3, "of": {"mean_last": 10}})
+    assert window == pytest.approx(np.std(nu[:, -10:].mean(axis=1)) / np.sqrt(7)) and window < last
+    fitted = quantity_error(nu, taps, {"standard_error": 1e-3, "of": "nu_inf"})
+    assert 0 < fitted < 2e-3                                                  # the KWW fit's error of nu_inf
+    flat = quantity_error(np.full((4, 5), 0.6), np.arange(5), {"standard_error": 1e-3, "of": "nu_inf"})
+    assert flat == np.inf                                                     # no relaxation: no nu_inf, unmet
 
 
 def test_an_adaptive_sweep_adds_seeds_only_where_its_target_does_not_hold(tmp_path, capsys):

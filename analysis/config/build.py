@@ -61,9 +61,7 @@ def _read_bed(path, n, tap="last"):
             snaps = [int(t) for t in ds["snapshot"].values] if "snapshot" in ds.coords else []
             recorded = sorted(set(snaps) | ({last} if last is not None else set()))
             want = last if tap == "last" else int(tap)
-            if want is None:
-                pos = np.array(ds["position"].values, dtype=np.float64)
-            elif want == last:
+            if want is None or want == last:       # (a file without taps_done: its positions)
                 pos = np.array(ds["position"].values, dtype=np.float64)
             elif want in snaps:
                 pos = np.array(ds["snapshot_position"].sel(snapshot=want).values, dtype=np.float64)
