@@ -150,6 +150,15 @@ class Sweep:
     sets: dict = field(default_factory=dict)     # path pattern -> ["key=value", ...] scene overrides
     seeds: dict = field(default_factory=dict)    # path pattern -> seed
     segments: dict = field(default_factory=dict)  # path pattern -> [(first tap, last tap), ...], one per job
+    beds: dict = field(default_factory=dict)      # path pattern -> (sweep, path pattern) of its twin (initial.from_sweep)
+    adaptive: dict = None                          # seeds: {min, max, batch, until} (analysis.stats.adaptive)
+    adaptive_key: str = ""                         # names the decisions of this spec (adaptive_key)
+    points: dict = field(default_factory=dict)    # adaptive: point name -> {seed: path pattern}
+
+    def rounds(self):
+        """Adaptive sweeps: the seeds of each round."""
+        a = self.adaptive
+        return rounds(a["min"], a["max"], a["batch"])
 
     @property
     def swept(self):
@@ -205,15 +214,79 @@ def segment_bounds(taps, per_segment):
     return [(0 if k == 0 else ends[k - 1] + 1, e) for k, e in enumerate(ends)]
 
 
-def load_sweeps(config: dict, seconds_per_tap=None):
-    """Sweeps of a (schema-validated) configuration; every realization's scene is checked."""
+def _bed_order(specs):
+    """Sweep names with every sweep after the sweep its beds come from (initial.from_sweep)."""
+    order, state = [], {}
+
+    def visit(name, chain):
+        if state.get(name) == "done":
+            return
+        if state.get(name) == "visiting":
+            raise SceneError(f"sweeps.{name}.initial.from_sweep: the beds go round in a circle "
+                             f"({' -> '.join(chain + [name])})")
+        state[name] = "visiting"
+        src = (specs[name].get("initial") or {}).get("from_sweep")
+        if src is not None:
+            if src not in specs:
+                raise SceneError(f"sweeps.{name}.initial.from_sweep: no sweep '{src}' in this configuration "
+                                 f"(sweeps: {', '.join(specs)})")
+            visit(src, chain + [name])
+        state[name] = "done"
+        order.append(name)
+
+    for name in specs:
+        visit(name, [])
+    return order
+
+
+def _twin(name, sw, pattern, row, src):
+    """The path pattern of the realization of sweep `src` whose final bed starts the
+    realization `pattern` of `sw`: the same seed and the same value of every swept key
+    the two sweeps share.  None there is, or more than one, is an error naming it."""
+    shared = sorted(set(sw.keys.values()) & set(src.keys.values()))
+    want = {k: path_part(k, _plain(row[c])) for c, k in sw.keys.items() if k in shared}
+    seed = int(row["seed"])
+    by_key = {k: c for c, k in src.keys.items()}
+    hits = [p for p, (_, r) in zip(src.space().instance_patterns, src.table.iterrows())
+            if int(r["seed"]) == seed and all(path_part(k, _plain(r[by_key[k]])) == v for k, v in want.items())]
+    what = ", ".join([f"{k}={v}" for k, v in want.items()] + [f"seed={seed}"])
+    if not hits:
+        raise SceneError(f"sweeps.{name}.initial.from_sweep: realization {pattern} has no twin in sweep "
+                         f"'{src.name}' (no realization with {what}); give '{src.name}' that seed and value, "
+                         f"or drop them from '{name}'")
+    if len(hits) > 1:
+        extra = sorted(set(src.keys.values()) - set(shared))
+        raise SceneError(f"sweeps.{name}.initial.from_sweep: realization {pattern} has {len(hits)} twins in "
+                         f"sweep '{src.name}' ({what}), which also sweeps {', '.join(extra)}: sweep "
+                         f"{'them' if len(extra) > 1 else 'it'} in '{name}' too, or fix {'them' if len(extra) > 1 else 'it'} "
+                         f"in '{src.name}'")
+    return hits[0]
+
+
+def load_sweeps(config: dict, seconds_per_tap=None, realization_path=None):
+    """Sweeps of a (schema-validated) configuration; every realization's scene is checked.
+
+    realization_path(sweep, pattern): the file of a realization (the workflow's path
+    pattern), for sweeps whose beds come from another sweep (initial.from_sweep); without
+    it (cost estimates) a placeholder name stands in."""
     sweeps = {}
     check_config_path("catalog", config.get("catalog", "results/catalog.sqlite"))
-    for name, spec in config.get("sweeps", {}).items():
+    specs = config.get("sweeps", {})
+    realization_path = realization_path or (lambda sweep, pattern: f"{sweep}/{pattern}.nc")
+    for name in _bed_order(specs):
+        spec = specs[name]
         check_config_path(f"sweeps.{name}.scene", spec["scene"])
         for key in spec.get("set") or {}:
             if key in NOT_SWEPT:
                 raise SceneError(f"sweeps.{name}.set.{key}: not a scene override here; use {NOT_SWEPT[key]}")
+        bed = spec.get("initial")
+        if bed:
+            given = [k for k in list(spec.get("set") or {}) + list(spec.get("sweep") or {})
+                     if k in ("initial", "initial.state", "initial.path", "initial.file", "initial.tap",
+                              "initial.from_sweep")]
+            if given:
+                raise SceneError(f"sweeps.{name}.initial.from_sweep: the beds come from sweep "
+                                 f"'{bed['from_sweep']}'; {', '.join(given)} cannot be set or swept as well")
         try:
             swept = {k: expand_values(v, k) for k, v in (spec.get("sweep") or {}).items()}
             for k, values in swept.items():
@@ -224,6 +297,10 @@ def load_sweeps(config: dict, seconds_per_tap=None):
         keys = list(swept)
         cols = column_names(keys)
         seeds = spec["seeds"]
+        adaptive = seeds if isinstance(seeds, dict) else None
+        if adaptive:
+            _check_adaptive(name, spec, adaptive)
+            seeds = adaptive["max"]           # every seed a point may come to run
         seeds = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
         total = math.prod(len(v) for v in swept.values()) * len(seeds)
         if total > MAX_REALIZATIONS:
@@ -234,20 +311,106 @@ def load_sweeps(config: dict, seconds_per_tap=None):
         sw = Sweep(name=name, scene_path=spec["scene"], fixed=dict(spec.get("set") or {}),
                    keys={c: k for k, c in cols.items()}, table=table, taps=spec["taps"],
                    analyses=list(spec.get("analyses", ["nu_vs_tap"])), options=dict(spec.get("options") or {}))
+        sw.adaptive = adaptive
+        if adaptive:
+            sw.adaptive_key = adaptive_key(spec, config)
         space = sw.space()
         base_mode = _drive_mode(spec["scene"])
         for pattern, (_, row) in zip(space.instance_patterns, table.iterrows()):
+            if adaptive:
+                sw.points.setdefault(point_name(pattern), {})[int(row["seed"])] = pattern
             sets = _overrides(_scene_sets(sw.fixed, sw.point_of(row), base_mode))
+            if bed:
+                src = sweeps[bed["from_sweep"]]
+                if src.adaptive:
+                    raise SceneError(f"sweeps.{name}.initial.from_sweep: '{src.name}' is adaptive (its seeds depend "
+                                     "on its results); take beds from a sweep with a seed count")
+                twin = _twin(name, sw, pattern, row, src)
+                sw.beds[pattern] = (src.name, twin)
+                sets += _overrides({"initial.state": "file", "initial.path": realization_path(src.name, twin),
+                                    "initial.tap": bed.get("tap", "last"), "initial.from_sweep": src.name})
             try:
                 scene = load(spec["scene"], sets)
             except SceneError as exc:
                 raise SceneError(f"sweep '{name}', realization {pattern}: {exc}") from None
+            if bed:
+                _check_bed(name, pattern, scene, src, twin, bed.get("tap", "last"))
             sw.scenes[pattern], sw.sets[pattern], sw.seeds[pattern] = scene, sets, int(row["seed"])
             sw.segments[pattern] = segment_bounds(sw.taps, segment_taps(spec.get("segment", config.get("segment")),
                                                                         scene, seconds_per_tap))
             sw.model = scene["model"]
         sweeps[name] = sw
-    return sweeps
+    return {name: sweeps[name] for name in specs}      # in the configuration's order
+
+
+def rounds(min_seeds, max_seeds, batch):
+    """The seeds of each round of an adaptive sweep: 0..min-1, then `batch` more each round, up to max."""
+    out = [list(range(min_seeds))]
+    start = min_seeds
+    while start < max_seeds:
+        out.append(list(range(start, min(start + batch, max_seeds))))
+        start += batch
+    return out
+
+
+def adaptive_key(spec, config):
+    """A short name of everything an adaptive sweep's decisions depend on (the sweep's spec
+    but its analyses, the scene file's text, the segment rule): the decisions live under it,
+    so a changed target, `taps` or scene gives decisions Snakemake has not made yet (a
+    checkpoint whose old output exists would be read before it is rerun)."""
+    import hashlib
+    import json
+    keep = {k: v for k, v in spec.items() if k not in ("analyses", "options")}
+    try:
+        with open(spec["scene"], "rb") as fh:
+            scene_text = hashlib.sha256(fh.read()).hexdigest()
+    except OSError:
+        scene_text = ""
+    text = json.dumps([keep, scene_text, config.get("segment")], sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def point_name(pattern):
+    """The swept point of a realization's path pattern (`gamma~0.2/seed~3` -> `gamma~0.2`;
+    `all` when nothing is swept)."""
+    head = pattern.rsplit("/", 1)[0] if "/" in pattern else ""
+    return head or "all"
+
+
+def _check_adaptive(name, spec, a):
+    where = f"sweeps.{name}.seeds"
+    if a["max"] < a["min"]:
+        raise SceneError(f"{where}: max ({a['max']}) is below min ({a['min']})")
+    if a["max"] > MAX_REALIZATIONS:
+        raise SceneError(f"{where}.max: at most {MAX_REALIZATIONS}")
+    of = a["until"].get("of", "nu")
+    if isinstance(of, dict) and of["mean_last"] > spec["taps"] + 1:
+        raise SceneError(f"{where}.until.of.mean_last: {of['mean_last']} taps, the sweep has {spec['taps']} "
+                         f"(and tap 0)")
+    if of == "nu_inf" and spec["taps"] < 3:
+        raise SceneError(f"{where}.until.of: nu_inf needs a fit over at least 3 taps, the sweep has {spec['taps']}")
+    if "voronoi" in spec.get("analyses", []):
+        raise SceneError(f"sweeps.{name}.analyses: voronoi is not available for an adaptive sweep (give a seed count)")
+    if spec.get("initial"):
+        raise SceneError(f"sweeps.{name}: an adaptive sweep cannot take its beds from another sweep (give a seed count)")
+
+
+def _check_bed(name, pattern, scene, src, twin, tap):
+    """A twin's bed must fit the consumer's scene: the same number of spheres and floor,
+    and the tap asked for among the taps its file will record."""
+    other = src.scenes[twin]
+    where = f"sweeps.{name}.initial.from_sweep: realization {pattern}"
+    if other["n_particles"] != scene["n_particles"]:
+        raise SceneError(f"{where}: its twin {src.name}/{twin} has {other['n_particles']} spheres, "
+                         f"this scene {scene['n_particles']}")
+    if (other["box"]["lx"], other["box"]["lz"]) != (scene["box"]["lx"], scene["box"]["lz"]):
+        raise SceneError(f"{where}: its twin {src.name}/{twin} is on a {other['box']['lx']} d x "
+                         f"{other['box']['lz']} d floor, this scene on {scene['box']['lx']} d x {scene['box']['lz']} d")
+    if tap != "last":
+        recorded = sorted({t for t in other["observe"]["snapshots"] if t <= src.taps} | {src.taps})
+        if int(tap) not in recorded:
+            raise SceneError(f"sweeps.{name}.initial.tap: {tap} is not recorded by sweep '{src.name}' "
+                             f"(its files keep the taps {recorded}: observe.snapshots and the last tap)")
 
 
 def _drive_mode(scene_path):

@@ -16,8 +16,6 @@ try:
     # each configuration file again with ours, which refuses that (and oversized, aliased input)
     for _configfile in workflow.configfiles:
         read_yaml_file(_configfile, "configuration file")
-    # every realization's scene is validated here, before any job runs
-    SWEEPS = load_sweeps(config, seconds_per_tap) if "sweeps" in config else {}
 except SceneError as exc:
     raise WorkflowError(str(exc))
 
@@ -35,6 +33,16 @@ REPORT = "results/report.md"
 CATALOG_CSV = "results/catalog.csv"
 WORKPRECISION_SUMMARY = "results/workprecision/summary.yaml"
 LOGS = "results/logs"
+# an adaptive sweep's decisions, under a key of everything they depend on (sweep.adaptive_key)
+ADAPTIVE_ROUND = "results/adaptive/{sweep}/{akey}/{apoint}/round~{k}.yaml"   # decision after a round of seeds
+ADAPTIVE_POINT = "results/adaptive/{sweep}/{akey}/{apoint}/seeds.yaml"      # the seeds a point used, its error
+try:
+    # every realization's scene is validated here, before any job runs; a sweep whose beds
+    # come from another sweep (initial.from_sweep) names its twins' realization files
+    SWEEPS = load_sweeps(config, seconds_per_tap,
+                         lambda sweep, point: REALIZATION.format(sweep=sweep, point=point)) if "sweeps" in config else {}
+except SceneError as exc:
+    raise WorkflowError(str(exc))
 # jobs run the installation that runs this workflow, never whatever `taprelax` is first on PATH
 TAPRELAX = f"{shlex.quote(sys.executable)} -m analysis.cli"
 # how often each job output has failed: a failed realization is written as a file with
@@ -75,7 +83,15 @@ def previous_segment(wc):
 
 
 def realization_files(sweep):
+    """Every realization file of a sweep (of an adaptive sweep: every one it may come to run;
+    the ones it did run are listed in its points' ADAPTIVE_POINT files)."""
     return [REALIZATION.format(sweep=sweep, point=p) for p in SWEEPS[sweep].scenes]
+
+
+def adaptive_points(sweep):
+    """The point files of an adaptive sweep (none for a sweep with a seed count)."""
+    sw = SWEEPS[sweep]
+    return [ADAPTIVE_POINT.format(sweep=sweep, akey=sw.adaptive_key, apoint=a) for a in sw.points] if sw.adaptive else []
 
 
 def ensemble_files():
@@ -94,7 +110,9 @@ def comparison_outputs():
 
 
 def all_realizations():
-    return [f for name in SWEEPS for f in realization_files(name)]
+    """What the catalog export waits for: every realization file of the sweeps with a seed
+    count, and the point files of the adaptive sweeps (which wait for theirs)."""
+    return [f for name in SWEEPS for f in (adaptive_points(name) or realization_files(name))]
 
 
 def figure_targets():
@@ -128,6 +146,15 @@ def simulate_args(wc):
              f"--swept {q(','.join(sw.keys.values()))}", "--record-failure",
              "--resume"]   # a rerun continues from the progress a killed or failed job saved (OUT.parts/)
     return " ".join(args)
+
+
+def twin_bed(wc):
+    """The realization file whose bed starts this realization (initial.from_sweep), for its
+    first segment: Snakemake runs the twin first, and a changed twin reruns the consumer."""
+    twin = SWEEPS[wc.sweep].beds.get(wc.point)
+    if twin is None or int(wc.first) != 0:
+        return []
+    return [REALIZATION.format(sweep=twin[0], point=twin[1])]
 
 
 def failures_of(wc):
