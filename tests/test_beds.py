@@ -14,6 +14,7 @@ import yaml
 
 from analysis.cli import main
 from analysis.store.catalog import Catalog, sha256
+from analysis.store.cf import dotted_attrs
 from simcore.mc import overlap_report
 from simcore.packings import push_apart
 
@@ -55,7 +56,7 @@ def test_a_dem_poured_bed_tapped_by_mc_has_no_overlap_and_records_its_source(dem
         poured = src["snapshot_position"].sel(snapshot=0).values
         assert overlap_report(poured, 4.0, 4.0)[0] < 1.0      # the DEM bed did overlap
         assert np.abs(start - poured).max() < 5e-3            # and was moved by about the overlaps
-        a = ds.attrs
+        a = dotted_attrs(ds.attrs)          # tap__gamma -> tap.gamma
         assert a["initial.source.file"] == str(dem_bed) and a["initial.source.sha256"] == sha256(dem_bed)
         assert a["initial.source.tap"] == 0 and a["initial.source.model"] == "dem"
         assert a["initial.source.conversion"] == "push_apart"
@@ -95,7 +96,7 @@ def test_an_mc_poured_bed_tapped_by_dem_in_a_sweep_waits_for_its_twin_and_reruns
     proc = snakemake(tmp_path, CONSUMER)               # the consumer alone: its twin runs first
     assert proc.returncode == 0, proc.stderr[-3000:]
     with xr.open_dataset(tmp_path / CONSUMER) as ds, xr.open_dataset(tmp_path / TWIN) as twin:
-        a = ds.attrs
+        a = dotted_attrs(ds.attrs)          # tap__gamma -> tap.gamma
         assert a["model"] == "dem" and a["status"] == "complete"
         assert a["initial.source.sweep"] == "mc_bed" and a["initial.source.file"] == TWIN
         assert a["initial.source.sha256"] == sha256(tmp_path / TWIN) and a["initial.source.tap"] == 0
