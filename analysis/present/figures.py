@@ -7,6 +7,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter, NullLocator  # noqa: E402
 
 from analysis.stats.ensemble import point_label, swept_points  # noqa: E402
 from analysis.store.files import atomic  # noqa: E402
@@ -19,6 +20,45 @@ UNITS = {"frequency": " (Hz)"}
 def _points(ds, swept):
     """(label, selection) for every combination of the swept coordinates present in ds."""
     return [(point_label(point, SYMBOLS) if point else None, sel) for point, sel in swept_points(ds, swept)]
+
+
+def tap_log_axis(ax, n_max, zero_at=0.5):
+    """A log tap axis with plain, readable labels: ticks on the 1-2-5 sequence (powers of
+    ten only beyond three decades), the tap n = 0 drawn at `zero_at` and labelled 0, and no
+    minor-tick labels (matplotlib labels minor ticks when the range is under a decade, and
+    its 3x10^0, 4x10^0 labels collide)."""
+    ax.set_xscale("log")
+    n_max = max(float(n_max), 1.0)
+    decades = np.log10(n_max)
+    mantissas = (1,) if decades > 3 else (1, 2, 5)
+    ticks = [m * 10.0 ** k for k in range(int(np.floor(decades)) + 1) for m in mantissas if m * 10.0 ** k <= n_max * 1.001]
+    if zero_at is not None:
+        ticks = [zero_at] + ticks
+    ax.xaxis.set_major_locator(FixedLocator(ticks))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: "0" if zero_at is not None and np.isclose(v, zero_at)
+                                               else f"{v:g}"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    if decades > 3:
+        ax.xaxis.set_minor_locator(NullLocator())
+    ax.set_xlim((zero_at if zero_at is not None else 1.0) * 0.8, n_max * 1.25)
+
+
+def colour_limit(values, y, y_min=1.0):
+    """Upper end of a colour scale that shows the layers above the floor layer: the largest
+    finite value at heights y >= y_min (in d).  The floor layer (centres at y = d/2) holds
+    several times more centres per bin than any layer above it and would take the whole
+    scale.  Returns (vmax, clipped): clipped is True when values below y_min exceed vmax
+    (the colour bar then shows an arrow and says so)."""
+    values = np.asarray(values, dtype=float)
+    above = np.asarray(y, dtype=float) >= y_min
+    if values.shape[-1] != above.size:
+        raise ValueError("the last axis of values must run over y")
+    up = values[..., above]
+    if not np.isfinite(up).any():
+        vmax = float(np.nanmax(values))
+        return vmax, False
+    vmax = float(np.nanmax(up))
+    return vmax, bool(np.nanmax(values) > vmax)
 
 
 def _save(fig, path):
@@ -55,11 +95,11 @@ def fits(ds, swept, path, title):
         colour = line[0].get_color()
         a.plot(np.maximum(n, 0.5), s["kww_curve"], "-", color=colour, lw=1)
         a.plot(np.maximum(n, 0.5), s["invlog_curve"], ":", color=colour, lw=1)
-    a.set_xscale("log")
-    a.set_xlabel("tap number n (n = 0 drawn at 0.5)")
+    tap_log_axis(a, float(ds["tap"].max()))
+    a.set_xlabel("tap number n (log scale)")
     a.set_ylabel(r"$\langle\nu\rangle$ (±1 s.e.)")
     a.set_title(f"{title}: KWW (solid), inverse-log (dotted)", fontsize=9)
-    a.legend(fontsize=6)
+    a.legend(fontsize=7)
     for k, (label, s) in enumerate(_points(ds, others)):
         tag = f" ({label})" if label else ""
         x = s[dim].values
@@ -74,6 +114,24 @@ def fits(ds, swept, path, title):
         if "nu_last_mean" in s:
             b.errorbar(x, s["nu_last_mean"].values, yerr=s["nu_last_stderr"].values, fmt="d--", ms=4, mfc="none",
                        color=f"C{k}", label=rf"$\langle\nu\rangle$ at tap {int(ds['tap'].max())}" + tag)
+    # the vertical range of what is a result (nu_0, the last-tap mean, steady or identifiable
+    # nu_inf); a fit that is not identifiable may sit at a bound with huge errors off this range
+    shown = [ds["nu0"] - ds["nu0_err"], ds["nu0"] + ds["nu0_err"]]
+    if "nu_last_mean" in ds:
+        shown += [ds["nu_last_mean"] - ds["nu_last_stderr"], ds["nu_last_mean"] + ds["nu_last_stderr"]]
+    ok_all = ds["reliable"].astype(bool)
+    shown += [(ds["nu_inf"] - ds["nu_inf_err"]).where(ok_all), (ds["nu_inf"] + ds["nu_inf_err"]).where(ok_all)]
+    lo = min(float(np.nanmin(v.values)) for v in shown)
+    hi = max(float(np.nanmax(v.values)) for v in shown)
+    if np.isfinite(lo) and np.isfinite(hi) and hi > lo:
+        pad = 0.15 * (hi - lo)
+        b.set_ylim(lo - pad, hi + pad)
+        off = ~ok_all & ((ds["nu_inf"] < lo - pad) | (ds["nu_inf"] > hi + pad))
+        if bool(off.any()):
+            b.text(0.02, 0.02, "not identifiable and off this scale: " +
+                   ", ".join(f"{SYMBOLS.get(dim, dim)} = {float(x):g}" for x in ds[dim].values[off.any(
+                       [d for d in off.dims if d != dim]).values if off.ndim > 1 else off.values]),
+                   transform=b.transAxes, fontsize=6, color="grey")
     ci = ds.attrs.get("critical_intensity.intensity")
     if ci is not None and np.isfinite(ci) and ds.attrs.get("critical_intensity.reliable"):
         err = ds.attrs["critical_intensity.error"]
@@ -99,8 +157,13 @@ def profiles(ds, swept, path, title):
         ax.set_title(label or title, fontsize=9)
         ax.legend(fontsize=7)
         m = axes[1, col]
-        mesh = m.pcolormesh(s["map_tap"], s["y"], s["map_n_bar_mean"].transpose("y", "map_tap"), shading="nearest")
-        fig.colorbar(mesh, ax=m, label=r"$\bar n(y)$ (fraction of centres per bin)")
+        nbar = s["map_n_bar_mean"].transpose("map_tap", "y")
+        vmax, clipped = colour_limit(nbar.values, s["y"].values)
+        mesh = m.pcolormesh(s["map_tap"], s["y"], nbar.transpose("y", "map_tap"), shading="nearest",
+                            vmin=0.0, vmax=vmax)
+        what = (r"$\bar n(y)$, fraction of centres per bin" "\n"
+                r"(linear, clipped at its maximum above $y = d$)") if clipped else r"$\bar n(y)$ (fraction of centres per bin)"
+        fig.colorbar(mesh, ax=m, label=what, extend="max" if clipped else "neither")
         m.set_xlabel("tap number n")
         m.set_ylabel("y / d")
     _save(fig, path)
@@ -131,24 +194,60 @@ def coordination(ds, swept, path, title):
     _save(fig, path)
 
 
+def _same_beds(ds, swept, tap):
+    """True when every swept point has the same distributions at `tap` (e.g. the poured beds,
+    which do not depend on the tap intensity: one pour per seed)."""
+    sel = ds.sel(voronoi_tap=tap)
+    first = None
+    for _, s in swept_points(sel, swept):
+        v = np.concatenate([s["p_neighbours"].values.ravel(), s["free_volume_density"].values.ravel()])
+        if first is None:
+            first = v
+        elif not np.allclose(v, first, equal_nan=True):
+            return False
+    return True
+
+
 def voronoi(ds, swept, path, title):
+    """P(neighbours) with its normal fit and the free-volume density, for the bed as poured
+    (open markers, dashed) and after the last tap (filled, solid); a state that is the same
+    for every swept point (the poured beds) is drawn once."""
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    for label, s in _points(ds, swept):
-        a.errorbar(s["neighbours"], s["p_neighbours"].squeeze(), yerr=s["p_neighbours_err"].squeeze(), fmt="o",
-                   ms=3, label=label)
-        if "p_neighbours_normal" in s:
-            a.plot(s["neighbours"], s["p_neighbours_normal"].squeeze(), "-", lw=1)
-        fv = [v for v in s.data_vars if v.startswith("free_volume_density")]
-        if fv:
-            centre = [c for c in s.coords if c.startswith("free_volume")][0]
-            b.plot(s[centre], s[fv[0]].squeeze(), label=label)
+    if "voronoi_tap" not in ds.dims:
+        ds = ds.expand_dims(voronoi_tap=[ds.attrs.get("tap", 0)])
+    taps = [int(t) for t in ds["voronoi_tap"].values]
+    last = max(taps)
+    colours = {}
+    for tap in taps:
+        shared = len(swept) > 0 and _same_beds(ds, swept, tap)
+        pts = _points(ds.sel(voronoi_tap=tap), swept)
+        if shared:
+            pts = pts[:1]
+        state = "as poured" if tap == 0 else f"after tap {tap}"
+        for label, s in pts:
+            key = label if not shared else "shared"
+            colour = colours.setdefault(key, "k" if shared else f"C{len([c for c in colours if c != 'shared'])}")
+            name = state + (" (same beds for every point)" if shared else "") + (f", {label}" if label and not shared else "")
+            final = tap == last and len(taps) > 1
+            a.errorbar(s["neighbours"], s["p_neighbours"].squeeze(), yerr=s["p_neighbours_err"].squeeze(),
+                       fmt="o" if final else "s", ms=3.5, mfc=colour if final else "none", color=colour, capsize=1.5,
+                       label=name)
+            if "p_neighbours_normal" in s:
+                a.plot(s["neighbours"], s["p_neighbours_normal"].squeeze(), "-" if final else "--", lw=0.8, color=colour)
+            centre = [c for c in s.coords if c.startswith("free_volume") and c != "free_volume_edge"][0]
+            dens = s["free_volume_density"].squeeze()
+            b.plot(s[centre], dens, "-" if final else "--", color=colour, lw=1.2, label=name)
+            if "free_volume_density_err" in s:
+                err = s["free_volume_density_err"].squeeze()
+                b.fill_between(s[centre], dens - err, dens + err, color=colour, alpha=0.15, lw=0)
     a.set_xlabel("Voronoi neighbours (faces) per sphere")
-    a.set_ylabel("P (±counting error); line: normal fit")
-    a.set_title(title, fontsize=9)
+    a.set_ylabel("fraction of cells P (±counting error)")
+    a.set_title(f"{title}: lines are normal fits", fontsize=9)
     b.set_xlabel(r"free volume $V_{cell} - \pi d^3/6$ ($d^3$)")
-    b.set_ylabel("probability density")
-    if swept:
-        a.legend(fontsize=7)
+    b.set_ylabel(r"probability density ($d^{-3}$, band ±counting error)")
+    b.set_title("cells clear of the floor and free-surface margins", fontsize=9)
+    a.legend(fontsize=6.5)
+    b.legend(fontsize=6.5)
     _save(fig, path)
 
 
