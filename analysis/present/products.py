@@ -142,32 +142,68 @@ def product_coordination(ens, swept, **_):
     return ds
 
 
+def _voronoi_states(realization, snapshot, **kw):
+    """Cells of the bed as first stored (the snapshot asked for, else the first one: the
+    poured bed) and after the last tap (the final positions), each with its tap in attrs."""
+    from analysis.stats.voronoi import snapshot_cells   # freud only where Voronoi is asked for
+    first = snapshot_cells(realization, snapshot, **kw)
+    states = [first]
+    if "position" in realization and int(realization["tap"].values[-1]) != first.attrs["tap"]:
+        states.append(snapshot_cells(realization, "last", **kw))
+    return states
+
+
 def product_voronoi(ens, swept, realization_files=(), points=(), snapshot=None, floor_margin=2.0,
                     surface_margin=2.0, **_):
-    from analysis.stats.voronoi import distributions, snapshot_cells
+    """Voronoi neighbour and free-volume distributions, pooled over the seeds of each swept
+    point, at two states along `voronoi_tap`: the bed as first stored (`snapshot`, default
+    the first snapshot, i.e. the poured bed) and after the last tap (the final positions)."""
+    from analysis.stats.voronoi import distributions
     groups = {}
     for path, point in zip(realization_files, points):
         key = tuple(point[d] for d in swept)
         with xr.open_dataset(path) as r:
-            groups.setdefault(key, []).append(snapshot_cells(r.load(), snapshot, floor_margin=floor_margin,
-                                                             surface_margin=surface_margin))
-    pieces, fits_by_key = [], {}
+            r = r.load()
+        for cells in _voronoi_states(r, snapshot, floor_margin=floor_margin, surface_margin=surface_margin):
+            groups.setdefault((key, int(cells.attrs["tap"])), []).append(cells)
+    if not groups:
+        raise ValueError("voronoi needs at least one finished realization")
     free = np.concatenate([c["free_volume"].values[c["included"].values] for cs in groups.values() for c in cs])
     bins = np.histogram_bin_edges(free, bins="fd") if free.size > 1 else None   # one support for all points
-    for key, cells in groups.items():
+    pieces, stats = [], {}
+    for (key, tap), cells in groups.items():
         ds, fit = distributions(cells, free_volume_bins=bins)
-        pieces.append(ds.expand_dims({d: [v] for d, v in zip(swept, key)}) if swept else ds)
-        fits_by_key[key] = fit.as_dict()
+        stats[(key, tap)] = {**fit.as_dict(), "mean_free_volume": ds.attrs["mean_free_volume"],
+                             "mean_free_volume_err": ds.attrs["mean_free_volume_err"]}
+        ds.attrs = {}
+        pieces.append(ds.expand_dims({**{d: [v] for d, v in zip(swept, key)}, "voronoi_tap": [tap]}))
     k = np.arange(min(int(p["neighbours"].min()) for p in pieces), max(int(p["neighbours"].max()) for p in pieces) + 1)
     pieces = [p.reindex(neighbours=k, fill_value=0.0) for p in pieces]   # one support for all points
-    ds = xr.combine_by_coords(pieces, combine_attrs="drop", data_vars="all") if swept else pieces[0]
-    for name in ("mean", "mean_err", "sigma", "sigma_err", "r_squared", "sample_mean", "sample_mean_err", "n_cells"):
-        values = [f[name] for f in fits_by_key.values()]
-        if swept:
-            ds[f"normal_{name}"] = (swept, np.array(values).reshape([ds.sizes[d] for d in swept]))
-        else:
-            ds.attrs[f"normal_{name}"] = values[0]
-    ds.attrs["title"] = "Voronoi neighbours and free volume of the snapshots (floor mirrored, margins excluded)"
+    ds = xr.combine_by_coords(pieces, combine_attrs="drop", data_vars="all")
+    dims = list(swept) + ["voronoi_tap"]
+    shape = [ds.sizes[d] for d in dims]
+    index = {d: list(ds[d].values) for d in dims}
+    names = {"mean": ("1", "mean of the normal fit to P(neighbours)"),
+             "mean_err": ("1", "its standard error"),
+             "sigma": ("1", "width of the normal fit to P(neighbours)"),
+             "sigma_err": ("1", "its standard error"),
+             "r_squared": ("1", "R^2 of the normal fit"),
+             "sample_mean": ("1", "mean number of Voronoi neighbours of the included cells"),
+             "sample_mean_err": ("1", "its standard error (cells taken as independent)"),
+             "n_cells": ("1", "cells clear of the margins, pooled over seeds"),
+             "mean_free_volume": ("d^3", "mean free volume of the included cells"),
+             "mean_free_volume_err": ("d^3", "its standard error (cells taken as independent)")}
+    for name, (units, long_name) in names.items():
+        values = np.full(shape, np.nan)
+        for (key, tap), st in stats.items():
+            idx = tuple(index[d].index(v) for d, v in zip(dims, key + (tap,)))
+            values[idx] = st[name]
+        var = name if name.startswith("mean_free") else f"normal_{name}"
+        ds[var] = (dims, values, {"units": units, "long_name": long_name})
+    ds["voronoi_tap"].attrs.update(units="1", long_name="tap of the analysed bed (0: as poured; last: after the last tap)")
+    ds.attrs["title"] = ("Voronoi neighbours and free volume of the bed as poured and after the last tap "
+                         "(floor mirrored, margins excluded)")
+    ds.attrs.update(floor_margin=floor_margin, surface_margin=surface_margin)
     return ds
 
 

@@ -108,9 +108,15 @@ def bed_cells(positions, lx, lz, floor_margin=2.0, surface_margin=2.0, criterion
 
 def snapshot_cells(realization: xr.Dataset, snapshot=None, **kw):
     """`bed_cells` of one snapshot of a realization file (`snapshot` = tap number; default:
-    the first snapshot; without snapshots, the final positions)."""
+    the first snapshot; without snapshots, the final positions; "last": the final positions
+    `position`, the bed after the last tap)."""
     lx, lz = float(realization.attrs["box.lx"]), float(realization.attrs["box.lz"])
-    if "snapshot_position" in realization:
+    if isinstance(snapshot, str):
+        if snapshot != "last":
+            raise ValueError(f"snapshot must be a tap number, None or 'last', got {snapshot!r}")
+        tap = int(realization["tap"].values[-1])
+        pos = realization["position"].values
+    elif "snapshot_position" in realization:
         tap = int(realization["snapshot"].values[0]) if snapshot is None else int(snapshot)
         pos = realization["snapshot_position"].sel(snapshot=tap).values
     else:
