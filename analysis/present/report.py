@@ -8,6 +8,7 @@ from pathlib import Path
 import xarray as xr
 
 from analysis.present.kinds import KINDS
+from analysis.present.sections import summary
 
 
 def write_report(sweeps, out, outputs, catalog=None, files=None, comparisons=None, ensembles=None):
@@ -26,6 +27,16 @@ def write_report(sweeps, out, outputs, catalog=None, files=None, comparisons=Non
     lines = ["# taprelax report", "",
              "Every figure below is drawn from the netCDF dataset beside it (results/datasets/); errors are one "
              "standard error over realizations unless stated.", ""]
+    found = []
+    for name, info in sweeps.items():
+        data = {}
+        for kind in ("nu_vs_tap", "fits"):
+            if kind in info["analyses"] and Path(outputs[name][kind][1]).exists():
+                with xr.open_dataset(outputs[name][kind][1]) as ds:
+                    data[kind] = ds.load()
+        found += summary(name, info["model"], info["swept"], data)
+    if found:
+        lines += ["## Summary: what was found", ""] + found
     for name, info in sweeps.items():
         lines += [f"## {name} ({info['model'].upper()}; swept: {', '.join(info['swept']) or 'seeds only'})", ""]
         if catalog is not None:
