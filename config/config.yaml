@@ -2,11 +2,14 @@
 # 2 cores and draw real figures with error bars.  `snakemake --cores 2` runs it.
 sweeps:
   mc_demo:                       # hard-sphere MC, lift taps at three intensities
+    # 288 spheres relax in tens of taps at gamma = 0.2-0.3 (tau ~ 10-30 taps): 50 taps
+    # and 4 seeds resolve the plateau, so the KWW fits there are identifiable (not with
+    # 8 taps, where every fit was an extrapolation); gamma = 0.5 stays loose.
     scene: config/scenes/mc_small.yaml
     sweep:
-      tap.gamma: [0.1, 0.25, 0.5]
-    seeds: 3
-    taps: 8
+      tap.gamma: [0.2, 0.3, 0.5]
+    seeds: 4
+    taps: 50
     analyses: [nu_vs_tap, fits, profiles, coordination, voronoi]
   dem_demo:                      # DEM, half-sine taps at f = 7.5 Hz, two intensities
     scene: config/scenes/dem_small.yaml

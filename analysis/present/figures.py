@@ -178,9 +178,9 @@ def coordination(ds, swept, path, title):
             a.plot(ds["nu_line"], ds[line[0]], "-", label=(
                 f"slope {ds.attrs.get('fit.slope', np.nan):.3g} ± {ds.attrs.get('fit.slope_err', np.nan):.2g}"))
             a.legend(fontsize=8)
-    a.set_xlabel(r"$\langle\nu\rangle$")
-    a.set_ylabel(r"$\langle N_c\rangle$ (cut-off 1.05 d)")
-    a.set_title(title, fontsize=9)
+    a.set_xlabel(r"$\langle\nu\rangle$ (±1 s.e.)")
+    a.set_ylabel(r"$\langle N_c\rangle$ (cut-off 1.05 d, ±1 s.e.)")
+    a.set_title(f"{title}: one point per swept point and tap; line: weighted fit", fontsize=9)
     dist = ds["distribution_coordination_distribution_mean"]
     err = ds.get("distribution_coordination_distribution_stderr")
     for label, s in _points(dist.to_dataset(name="p"), swept):

@@ -169,7 +169,9 @@ def product_voronoi(ens, swept, realization_files=(), points=(), snapshot=None, 
     if not groups:
         raise ValueError("voronoi needs at least one finished realization")
     free = np.concatenate([c["free_volume"].values[c["included"].values] for cs in groups.values() for c in cs])
-    bins = np.histogram_bin_edges(free, bins="fd") if free.size > 1 else None   # one support for all points
+    # one support for all points; Sturges (log2 n + 1 bins) keeps tens of cells per bin for the few
+    # hundred cells of a small bed, where Freedman-Diaconis bins are mostly noise
+    bins = np.histogram_bin_edges(free, bins="sturges") if free.size > 1 else None
     pieces, stats = [], {}
     for (key, tap), cells in groups.items():
         ds, fit = distributions(cells, free_volume_bins=bins)

@@ -94,7 +94,7 @@ def coordination(ds, swept):
     return [f"⟨N_c⟩ = a + b ν: slope b = {_pm(a.get('fit.slope', np.nan), a.get('fit.slope_err', np.nan), 2)}, "
             f"intercept a = {_pm(a.get('fit.intercept', np.nan), a.get('fit.intercept_err', np.nan), 2)}, "
             f"R² = {a.get('fit.r_squared', np.nan):.3f}, χ²_red = {a.get('fit.chi2_reduced', np.nan):.2f} "
-            f"({a.get('fit.n_points', 0)} points)"]
+            f"({int(a.get('fit.n_points', 0))} points)"]
 
 
 def voronoi(ds, swept):
@@ -158,9 +158,14 @@ def _densest(ds, swept, last):
     ranked = sorted(pts, key=lambda p: -p[1])
     (best, v1, e1), (_, v2, e2) = ranked[0], ranked[1]
     margin = (v1 - v2) / np.hypot(e1, e2) if np.isfinite(e1) and np.isfinite(e2) and np.hypot(e1, e2) > 0 else np.nan
-    text = (f"Densest after the last tap ({last}): {_label(best)}, ⟨ν⟩ = {_vu(v1, e1)}, "
-            f"{margin:.1f} standard errors above the next densest point")
-    if len(swept) == 1:
+    second = ranked[1][0]
+    text = f"Densest after the last tap ({last}): {_label(best)}, ⟨ν⟩ = {_vu(v1, e1)}"
+    if np.isfinite(margin) and margin < 2:
+        text += (f", but not resolved: {_label(second)} is only {margin:.1f} standard errors below "
+                 "(more seeds would separate them)")
+    else:
+        text += f", {margin:.1f} standard errors above the next densest point ({_label(second)})"
+    if len(swept) == 1 and len(pts) >= 3:
         xs = sorted(float(p[0][swept[0]]) for p in pts)
         if float(best[swept[0]]) in (xs[0], xs[-1]):
             text += " (at the edge of the sampled range: the maximum may lie beyond it)"
