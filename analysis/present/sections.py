@@ -161,14 +161,14 @@ def _densest(ds, swept, last):
     second = ranked[1][0]
     text = f"Densest after the last tap ({last}): {_label(best)}, ⟨ν⟩ = {_vu(v1, e1)}"
     if np.isfinite(margin) and margin < 2:
-        text += (f", but not resolved: {_label(second)} is only {margin:.1f} standard errors below "
-                 "(more seeds would separate them)")
+        text += (f"; not resolved: {_label(second)} is only {margin:.1f} standard errors below, "
+                 "more seeds would separate them")
     else:
         text += f", {margin:.1f} standard errors above the next densest point ({_label(second)})"
     if len(swept) == 1 and len(pts) >= 3:
         xs = sorted(float(p[0][swept[0]]) for p in pts)
         if float(best[swept[0]]) in (xs[0], xs[-1]):
-            text += " (at the edge of the sampled range: the maximum may lie beyond it)"
+            text += ". It is at the edge of the sampled range: the maximum may lie beyond it"
     return [text + "."]
 
 
