@@ -2,7 +2,7 @@
 # 2 cores in well under an hour.  Fewer spheres, taps and seeds than the paper,
 # chosen so that the physics still shows:
 #  - MC: densification from the floor up (profiles, n_bar map), <N_c> against
-#    nu, Voronoi statistics of the poured beds, KWW / inverse-log fits and
+#    nu, Voronoi statistics of the poured beds and after the last tap, KWW / inverse-log fits and
 #    nu_inf against gamma with its maximum;
 #  - MC: lift against dilation at equal potential-energy increase, and poured
 #    against crystal starts (comparisons);
