@@ -121,10 +121,12 @@ def test_log_tap_axis_labels_are_plain_numbers_that_do_not_collide(n_max):
 
 
 def bed_file(path, poured, final, taps=20):
-    xr.Dataset({"snapshot_position": (("snapshot", "particle", "xyz"), poured[None]),
-                "position": (("particle", "xyz"), final)},
-               coords={"snapshot": [0], "tap": np.arange(taps + 1)},
-               attrs={"box.lx": 6.0, "box.lz": 6.0, "seed": 0}).to_netcdf(path)
+    ds = xr.Dataset({"position": (("particle", "xyz"), final)}, coords={"tap": np.arange(taps + 1)},
+                    attrs={"box.lx": 6.0, "box.lz": 6.0, "seed": 0})
+    if poured is not None:
+        ds["snapshot_position"] = (("snapshot", "particle", "xyz"), poured[None])
+        ds = ds.assign_coords(snapshot=[0])
+    ds.to_netcdf(path)
 
 
 def test_voronoi_is_computed_on_the_poured_bed_and_after_the_last_tap(tmp_path):
@@ -145,3 +147,11 @@ def test_voronoi_is_computed_on_the_poured_bed_and_after_the_last_tap(tmp_path):
     assert sum(r.startswith("| every point | 0 |") for r in lines) == 1     # the same poured beds, once
     figures.voronoi(ds, ["gamma"], tmp_path / "v.png", "test")
     assert (tmp_path / "v.png").stat().st_size > 10_000
+
+
+def test_voronoi_without_snapshots_analyses_the_final_bed_once(tmp_path):
+    bed_file(tmp_path / "r.nc", None, fcc_crystal(6, 6, 10), taps=2)
+    ds = product_voronoi(None, ["gamma"], [tmp_path / "r.nc"], [{"gamma": 0.2, "seed": 0}],
+                         floor_margin=1.0, surface_margin=1.0)
+    assert list(ds["voronoi_tap"].values) == [2]
+    assert any(r.startswith("| gamma = 0.2 | 2 |") for r in sections.voronoi(ds, ["gamma"]))
