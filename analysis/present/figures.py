@@ -275,12 +275,13 @@ def nu_vs_time(ds, swept, path, title):
         s = s.sel(tap=tap)
         t = s["series_time"].isel(seed=0).values
         for k in range(s.sizes["seed"]):
-            ax.plot(t, s["series_nu"].isel(seed=k), lw=0.6, color="grey", alpha=0.6)
+            ax.plot(t, s["series_nu"].isel(seed=k), lw=0.6, color="grey", alpha=0.6,
+                    label="single realizations" if k == 0 else None)
         ax.plot(t, s["series_nu_mean"], color="C0", label="ensemble mean")
         ax.fill_between(t, s["series_nu_mean"] - s["series_nu_sigma"], s["series_nu_mean"] + s["series_nu_sigma"],
                         alpha=0.3, color="C0", label="±σ over realizations")
         ax.set_xlabel(f"time within tap {tap} (s)")
-        ax.set_ylabel(r"$\nu$")
+        ax.set_ylabel(r"bulk solids fraction $\nu$")
         ax.set_title(label or title, fontsize=9)
         ax.legend(fontsize=7)
     _save(fig, path)
@@ -292,11 +293,12 @@ def nu_vs_parameter(ds, swept, path, title):
     others = [d for d in swept[1:] if d in ds.dims]
     for label, s in _points(ds, others):
         suffix = f" ({label})" if label else ""
-        ax.errorbar(s[x], s["mean_initial"], yerr=s["stderr_initial"], fmt="o-", label="tap 0" + suffix)
+        ax.errorbar(s[x], s["mean_initial"], yerr=s["stderr_initial"], fmt="o-", capsize=2,
+                    label="tap 0 (initial bed)" + suffix)
         if ds.attrs.get("final_tap", 0) > 0:
             ax.errorbar(s[x], s["mean_final"], yerr=s["stderr_final"], fmt="s--", label=f"tap {ds.attrs['final_tap']}" + suffix)
     ax.set_xlabel(f"{SYMBOLS.get(x, x)}{UNITS.get(x, '')}")
-    ax.set_ylabel(r"$\langle\nu\rangle$ (±1 s.e.)")
+    ax.set_ylabel(r"bulk solids fraction $\langle\nu\rangle$ (±1 s.e.)")
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=8)
     _save(fig, path)
