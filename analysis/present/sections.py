@@ -165,7 +165,8 @@ def _densest(ds, swept, last):
                  "more seeds would separate them")
     else:
         text += f", {margin:.1f} standard errors above the next densest point ({_label(second)})"
-    if len(swept) == 1 and len(pts) >= 3:
+    numeric = len(swept) == 1 and all(isinstance(p[0][swept[0]], (int, float, np.number)) for p in pts)
+    if numeric and len(pts) >= 3:
         xs = sorted(float(p[0][swept[0]]) for p in pts)
         if float(best[swept[0]]) in (xs[0], xs[-1]):
             text += ". It is at the edge of the sampled range: the maximum may lie beyond it"
@@ -183,7 +184,7 @@ def summary(name, model, swept, data):
     fit = data.get("fits")
     last = int(base["tap"].max())
     m = base.attrs.get("n_seeds") or (int(base["n_realizations"].max()) if "n_realizations" in base else None)
-    head = f"**{name}** ({model.upper()}, {last} taps" + (f", {m} realizations per point)" if m else ")")
+    head = f"**{name}** ({model.upper()}, {last} tap{'' if last == 1 else 's'}" + (f", {m} realizations per point)" if m else ")")
     expected = fit.attrs.get("chi2_reduced_expected", 1.0) if fit is not None else 1.0
     rows = [head, ""]
     cols = "| point | ν₀ (tap 0) | ν after tap %d |" % last
