@@ -43,6 +43,35 @@ def tap_log_axis(ax, n_max, zero_at=0.5):
     ax.set_xlim((zero_at if zero_at is not None else 1.0) * 0.8, n_max * 1.25)
 
 
+def _tick_text(v):
+    k = int(np.floor(np.log10(v) + 1e-9))
+    m = v / 10.0 ** k
+    if -3 <= k <= 3:
+        return f"{v:g}"
+    return f"$10^{{{k}}}$" if np.isclose(m, 1.0) else f"${m:g}\\times10^{{{k}}}$"
+
+
+def readable_log_ticks(ax, axis="x"):
+    """Labels a reader can read on a log axis that spans less than two decades, where
+    matplotlib labels its minor ticks (2x10^0, 3x10^0, 4x10^0 ... run into each other):
+    major ticks on the 1-2-5 sequence when three or more fall in range, else four ticks
+    spread evenly in log, two significant digits; no minor-tick labels.  Wider axes keep
+    matplotlib's decade labels.  Call after the data are drawn (it reads the limits)."""
+    get_lim = ax.get_xlim if axis == "x" else ax.get_ylim
+    which = ax.xaxis if axis == "x" else ax.yaxis
+    lo, hi = sorted(get_lim())
+    if not (lo > 0 and hi > lo) or hi / lo >= 100:
+        return
+    ticks = [m * 10.0 ** k for k in range(int(np.floor(np.log10(lo))), int(np.ceil(np.log10(hi))) + 1)
+             for m in (1, 2, 5) if lo <= m * 10.0 ** k <= hi]
+    if len(ticks) < 3:
+        ticks = [float(f"{t:.2g}") for t in np.geomspace(lo, hi, 6)[1:-1]]
+    which.set_major_locator(FixedLocator(ticks))
+    which.set_major_formatter(FuncFormatter(lambda v, _: _tick_text(v)))
+    which.set_minor_formatter(NullFormatter())
+    (ax.set_xlim if axis == "x" else ax.set_ylim)(lo, hi)
+
+
 def colour_limit(values, y, y_min=1.0):
     """Upper end of a colour scale that shows the layers above the floor layer: the largest
     finite value at heights y >= y_min (in d).  The floor layer (centres at y = d/2) holds

@@ -1,25 +1,38 @@
 """The work-precision figures."""
 import numpy as np
 
+from analysis.present.figures import readable_log_ticks
 
-def _loglog(ax, x, y, label, marker="o"):
+
+def _loglog(ax, x, y, label, marker="o", **kw):
     ok = np.isfinite(x) & np.isfinite(y) & (y > 0)
-    ax.loglog(np.asarray(x)[ok], np.asarray(y)[ok], marker=marker, ms=3, label=label)
+    ax.loglog(np.asarray(x)[ok], np.asarray(y)[ok], marker=marker, ms=3, label=label, **kw)
+
+
+def _readable(*axes):
+    for ax in axes:
+        readable_log_ticks(ax, "x")
+        if ax.get_yscale() == "log":
+            readable_log_ticks(ax, "y")
 
 
 def plot_collisions(ds, path, default_n=25):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
-    for case in ds.case.values:
-        for q in ds.quantity.values:
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.5))
+    # colour: the quantity; marker and line style: the collision case (12 curves would
+    # otherwise repeat matplotlib's 10 colours)
+    styles = [("o", "-"), ("s", "--"), ("^", "-."), ("v", ":"), ("D", "-"), ("P", "--")]
+    for i, case in enumerate(ds.case.values):
+        marker, ls = styles[i % len(styles)]
+        for j, q in enumerate(ds.quantity.values):
             y = ds.error.sel(case=case, quantity=q).values
             if not np.isfinite(y).any():
                 continue
             lab = f"{case.replace('_', ' ')}: {q.replace('_', ' ')} (p={float(ds.order.sel(case=case, quantity=q)):.2f})"
-            _loglog(axes[0], 1.0 / ds.n.values, y, lab)
-            _loglog(axes[1], ds.wall_time.sel(case=case).values, y, None)
+            _loglog(axes[0], 1.0 / ds.n.values, y, lab, marker=marker, color=f"C{j}", ls=ls)
+            _loglog(axes[1], ds.wall_time.sel(case=case).values, y, None, marker=marker, color=f"C{j}", ls=ls)
     x = 1.0 / ds.n.values
     axes[0].loglog(x, 0.3 * x ** 2, "k--", lw=1, label="slope 2")
     axes[0].axvline(1.0 / default_n, color="grey", lw=0.8)
@@ -28,9 +41,11 @@ def plot_collisions(ds, path, default_n=25):
     for ax in axes:
         ax.set_ylabel(r"error $|q - q_\mathrm{ref}|$ (dimensionless)")
         ax.axhline(1e-3, color="grey", lw=0.8, ls=":")
-    axes[0].legend(fontsize=5.5, ncol=1)
-    fig.suptitle("DEM binary collisions: error against time step and wall time")
-    fig.tight_layout()
+    _readable(*axes)
+    fig.suptitle("DEM binary collisions: error against time step and wall time (p: fitted order; colour: "
+                 "quantity, marker: case)", fontsize=10)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=3, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.2, 1, 1))
     fig.savefig(path, dpi=130)
     plt.close(fig)
 
@@ -52,7 +67,8 @@ def plot_bed(ds, path):
         ax.annotate(f"n={n}", (w[k], float(np.abs(ds.nu_deviation).mean("seed")[k])), fontsize=6)
     ax.set_xlabel(r"wall time of the taps $t_\mathrm{wall}$ (s)")
     ax.set_ylabel("deviation from the finest $\\Delta t$ (dimensionless)")
-    ax.set_title(f"DEM tapped bed, N = {ds.attrs['n_particles']}, {ds.attrs['taps']} taps")
+    ax.set_title(f"DEM tapped bed, N = {ds.attrs['n_particles']}, {ds.attrs['taps']} tap(s)")
+    _readable(ax)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
@@ -76,7 +92,8 @@ def plot_mc(settling, step_rule, ensemble, path):
     ax.set_xlabel(r"wall time of pour + taps $t_\mathrm{wall}$ (s)")
     ax.set_ylabel(r"bias $|\langle\nu-\nu_\mathrm{strict}\rangle|$")
     ax.set_title("MC settle criterion (points: tolerances)")
-    ax.legend(fontsize=5)
+    _readable(ax)
+    ax.legend(fontsize=6.5)
     ax = axes[1]
     for fac in step_rule.adapt_factor.values:
         w = step_rule.wall_time.sel(adapt_factor=fac).mean("seed").values
@@ -87,6 +104,7 @@ def plot_mc(settling, step_rule, ensemble, path):
     ax.set_xlabel(r"wall time $t_\mathrm{wall}$ (s)")
     ax.set_ylabel(r"$\langle\nu\rangle$ after the last tap")
     ax.set_title(r"MC step-size rule (points: $\delta_0$)")
+    _readable(ax)
     ax.legend(fontsize=7)
     ax = axes[2]
     st = ensemble.stage.values[-1]
@@ -96,6 +114,7 @@ def plot_mc(settling, step_rule, ensemble, path):
     ax.set_xlabel(r"total CPU time of $M$ realizations (s)")
     ax.set_ylabel(r"$\sigma_{\langle\nu\rangle}$, $\sigma$")
     ax.set_title("MC ensemble")
+    _readable(ax)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
