@@ -112,6 +112,23 @@ def nu_against_taps(ds, swept, path, title):
     _save(fig, path)
 
 
+def _dense_curve(s, prefix, n_max, points=200):
+    """The fitted law of one point on a fine log grid of taps from the dataset's parameters
+    (the stored curve is on the integer taps only, which draws a polygon on a log axis);
+    n = 0 (nu_0) is drawn at 0.5 as the data are.  (x, nu), or (None, None)."""
+    from analysis.stats.fits import PARAMS, inverse_log, kww
+    model = "kww" if prefix == "kww_" else "inverse_log"
+    names = [prefix + p for p in PARAMS[model]]
+    if not all(v in s for v in names) or "nu0" not in s:
+        return None, None
+    params = [float(s[v]) for v in names]
+    if not all(np.isfinite(params)) or n_max < 1:
+        return None, None
+    n = np.geomspace(1.0, n_max, points)
+    law = kww if model == "kww" else inverse_log
+    return np.concatenate([[0.5], n]), np.concatenate([[float(s["nu0"])], law(n, *params, float(s["nu0"]))])
+
+
 def fits(ds, swept, path, title):
     """(a) <nu>(n) with the fitted laws per swept point; (b) nu_inf, nu_0 and the last-tap mean
     against the intensity, one series per value of the other swept parameters."""
@@ -122,8 +139,11 @@ def fits(ds, swept, path, title):
         n = s["tap"].values
         line = a.errorbar(np.maximum(n, 0.5), s["nu_mean"], yerr=s["nu_stderr"], fmt="o", ms=3, label=label)
         colour = line[0].get_color()
-        a.plot(np.maximum(n, 0.5), s["kww_curve"], "-", color=colour, lw=1)
-        a.plot(np.maximum(n, 0.5), s["invlog_curve"], ":", color=colour, lw=1)
+        for prefix, style in (("kww_", "-"), ("invlog_", ":")):
+            x, curve = _dense_curve(s, prefix, float(n.max()))
+            if curve is None:       # a dataset without the parameters: the curve on the taps
+                x, curve = np.maximum(n, 0.5), s[prefix + "curve"].values
+            a.plot(x, curve, style, color=colour, lw=1)
     tap_log_axis(a, float(ds["tap"].max()))
     a.set_xlabel("tap number n (log scale)")
     a.set_ylabel(r"$\langle\nu\rangle$ (±1 s.e.)")
