@@ -30,8 +30,25 @@ def _simulate(args):
     sc["seed"], sc["taps"] = seed, taps
     _check_memory(sc, taps, args.scene)
     check_output(args.out, sc, seed, taps, resume=args.resume, scene_path=args.scene)
+    _terminate_cleanly()
     with locked(args.out):
         _run(args, sc, seed, taps)
+
+
+class Terminated(BaseException):
+    """SIGTERM (e.g. a scheduler's time limit): unwinds like an interrupt, so that the
+    output's lock and temporary files are removed and the catalog says what happened."""
+
+
+def _terminate_cleanly():
+    import signal
+
+    def handler(signum, frame):
+        raise Terminated(f"terminated by signal {signum} (SIGTERM)")
+    try:
+        signal.signal(signal.SIGTERM, handler)
+    except ValueError:              # not the main thread: keep the default
+        pass
 
 
 def _check_memory(sc, taps, what):
@@ -68,6 +85,7 @@ def _run(args, sc, seed, taps):
         raise
     failed = ds.attrs["status"] == "failed"
     if cat:
+        cat.record_file(args.out)          # its SHA-256: a later run tells a modified or truncated file
         if failed:
             own = not str(ds.attrs.get("reason", "")).startswith("the segment before failed")
             cat.failed(realization_path, ds.attrs["reason"], segment=args.out if own else None)
@@ -86,15 +104,18 @@ def _run(args, sc, seed, taps):
 
 def _combine(args):
     from analysis.run.runner import combine_files
+    from analysis.store.files import locked
     _plain_output(args.out, args.parts)
-    ds = combine_files(args.parts, args.out)
-    if args.catalog:
-        from analysis.store.catalog import Catalog
-        cat = Catalog(args.catalog)
-        if ds.attrs["status"] == "failed":
-            cat.failed(args.out, ds.attrs["reason"])
-        else:
-            cat.complete(args.out)
+    with locked(args.out):
+        ds = combine_files(args.parts, args.out)
+        if args.catalog:
+            from analysis.store.catalog import Catalog
+            cat = Catalog(args.catalog)
+            cat.record_file(args.out)
+            if ds.attrs["status"] == "failed":
+                cat.failed(args.out, ds.attrs["reason"])
+            else:
+                cat.complete(args.out)
     print(f"{args.out}: {len(args.parts)} parts, taps 0..{ds.attrs['taps_done']}, status {ds.attrs['status']}")
 
 
@@ -268,6 +289,10 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("taprelax: interrupted", file=sys.stderr)
         return 130
+    except Terminated as exc:
+        _say("run failed", f"{exc}; the output's lock is released: rerun the same command "
+                           "(with --resume to continue saved progress)")
+        return 143
     except Exception as exc:
         from analysis.run.runner import RunFailed
         from analysis.store.files import OutputBusy

@@ -156,6 +156,12 @@ def pull(catalog, sweep, where=None):
     if missing:
         raise CatalogError(f"{len(missing)} realization file(s) of sweep '{sweep}' listed as complete are gone "
                            f"(first: {missing[0]}): run `taprelax catalog --sync` and rerun the workflow")
+    from analysis.store.catalog import sha256
+    changed = [p for p, c in zip(df["path"], df["checksum"]) if c and sha256(p) != c]
+    if changed:
+        raise CatalogError(f"{len(changed)} realization file(s) of sweep '{sweep}' differ from the SHA-256 the catalog "
+                           f"recorded when they were written (modified or truncated; first: {changed[0]}): rerun the "
+                           "workflow, which sets them aside and rebuilds them, or leave them out with --where")
     swept = catalog.points(df["path"])
     points = []
     for path, seed in zip(df["path"], df["seed"]):

@@ -34,6 +34,8 @@ CREATE TABLE IF NOT EXISTS realizations (
     code_version TEXT, checksum TEXT, updated TEXT);
 CREATE TABLE IF NOT EXISTS failures (
     path TEXT PRIMARY KEY, count INTEGER, reason TEXT, updated TEXT);
+CREATE TABLE IF NOT EXISTS files (
+    path TEXT PRIMARY KEY, checksum TEXT, size INTEGER, mtime_ns INTEGER, updated TEXT);
 CREATE TABLE IF NOT EXISTS datasets (
     path TEXT PRIMARY KEY, kind TEXT, sweep TEXT, n_inputs INTEGER, checksum TEXT,
     code_version TEXT, updated TEXT);
@@ -163,8 +165,70 @@ class Catalog:
             db.execute("INSERT OR REPLACE INTO datasets VALUES (?, ?, ?, ?, ?, ?, ?)",
                        (self._key(path), kind, sweep, int(n_inputs), sha256(path), code_version(), _now()))
 
+    def record_file(self, path):
+        """Record the SHA-256, size and modification time of a file the workflow wrote (a
+        segment or a realization), so that a later run can tell it was changed or truncated."""
+        p = Path(path)
+        st = p.stat()
+        digest = sha256(p)
+        with closing(self._connect()) as db, db:
+            db.execute("CREATE TABLE IF NOT EXISTS files (path TEXT PRIMARY KEY, checksum TEXT, size INTEGER, "
+                       "mtime_ns INTEGER, updated TEXT)")
+            db.execute("INSERT OR REPLACE INTO files VALUES (?, ?, ?, ?, ?)",
+                       (self._key(p), digest, st.st_size, st.st_mtime_ns, _now()))
+
+    def damaged(self, paths, readable=None):
+        """{path: why} for the existing files among `paths` that differ from what was recorded
+        when they were written (SHA-256; hashed only when the size or modification time
+        changed).  A file with no record is checked by `readable(path)` (None when it is
+        fine, else why not) and then recorded; so is a file whose content is unchanged."""
+        with closing(self._connect()) as db:
+            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+            files = ({k: (c, s, m) for k, c, s, m in db.execute("SELECT path, checksum, size, mtime_ns FROM files")}
+                     if "files" in tables else {})
+            complete = dict(db.execute("SELECT path, checksum FROM realizations WHERE checksum IS NOT NULL"))
+        bad, adopt = {}, []
+        for path in paths:
+            p = Path(path)
+            try:
+                st = p.stat()
+            except FileNotFoundError:
+                continue
+            key = self._key(p)
+            checksum, size, mtime = files.get(key, (complete.get(key), None, None))
+            if checksum is not None and (size, mtime) == (st.st_size, st.st_mtime_ns):
+                continue                                   # as written: no need to read it
+            if checksum is not None:
+                if sha256(p) != checksum:
+                    bad[p] = "differs from the SHA-256 recorded when it was written (modified or truncated)"
+                else:
+                    adopt.append(p)
+                continue
+            why = readable(p) if readable else None
+            if why:
+                bad[p] = why
+            else:
+                adopt.append(p)
+        for p in adopt:
+            self.record_file(p)
+        return bad
+
+    def set_status(self, path, status, reason=None):
+        """Mark the realization `path` (if the catalog has it) e.g. 'missing' or 'modified'."""
+        with closing(self._connect()) as db, db:
+            db.execute("UPDATE realizations SET status=?, reason=?, updated=? WHERE path=?",
+                       (status, reason, _now(), self._key(path)))
+
     def sync(self):
-        """Re-check every complete row against its file: gone -> 'missing', changed -> 'modified'."""
+        """Re-check every complete row against its file: gone -> 'missing', changed -> 'modified';
+        remove the temporary files killed writers left beside the files the catalog knows."""
+        from analysis.store.files import clean_stale_tmp
+        with closing(self._connect()) as db:
+            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+            keys = [r[0] for r in db.execute("SELECT path FROM realizations")]
+            keys += [r[0] for r in db.execute("SELECT path FROM files")] if "files" in tables else []
+        for folder in sorted({self._file(k).parent for k in keys}):
+            clean_stale_tmp(folder, recursive=False)
         changed = 0
         with closing(self._connect()) as db, db:
             rows = db.execute("SELECT path, checksum FROM realizations WHERE status='complete'").fetchall()

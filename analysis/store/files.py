@@ -3,10 +3,17 @@
 A file is written under a temporary name in its own folder (`.NAME.PID.tmpSUFFIX`,
 the suffix kept so that writers that look at it, like matplotlib, still do) and
 then renamed over the target, so an interrupted job never leaves a file that
-looks complete.
+looks complete.  The writer holds the target's lock (`locked`) meanwhile, so the
+temporary files of the target that it finds are stale (their writer was killed):
+it removes them; `clean_stale_tmp` does the same for a whole folder, skipping
+targets whose lock a live writer holds.  A damaged file is never deleted but set
+aside (`set_aside`: renamed to NAME.corrupt-TIME).
 """
 import os
+import re
 import shutil
+import sys
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -15,17 +22,91 @@ class OutputBusy(RuntimeError):
     """Another process holds the lock of the file this one wants to write."""
 
 
+def _tmp_pattern(name):
+    """The temporary files `atomic` writes for a target named `name` (any writer's pid)."""
+    return re.compile(rf"\.{re.escape(name)}\.\d+\.tmp")
+
+
 def atomic(path, write):
-    """Call write(tmp) for a temporary path beside `path`, then rename it to `path`."""
+    """Call write(tmp) for a temporary path beside `path`, then rename it to `path`;
+    under the lock of `path` (unless this process holds it already), removing the stale
+    temporary files of `path` that killed writers left."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
+    with (_nothing() if os.path.abspath(lock_path(path)) in _HELD else locked(path)):
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
+        _remove_tmp_of(path, keep=tmp)
+        try:
+            write(tmp)
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+
+
+@contextmanager
+def _nothing():
+    yield
+
+
+def _remove_tmp_of(path, keep=None):
+    """Remove the temporary files of `path` (the caller holds its lock: their writers are gone)."""
+    pattern = _tmp_pattern(path.name)
+    removed = []
     try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+        siblings = list(path.parent.iterdir())
+    except OSError:
+        return removed
+    for f in siblings:
+        if f != keep and pattern.match(f.name) and f.is_file():
+            try:
+                f.unlink()
+                removed.append(f)
+            except OSError:
+                pass
+    return removed
+
+
+_TMP = re.compile(r"\.(?P<name>.+)\.\d+\.tmp[^/]*")
+
+
+def clean_stale_tmp(folder, recursive=True):
+    """Remove the temporary files in `folder` (and below it) that killed writers left (never
+    one that a live writer holds: the target's lock is taken first); returns the files removed."""
+    removed = []
+    folder = Path(folder)
+    if not folder.is_dir():
+        return removed
+    targets = set()
+    for f in (folder.rglob if recursive else folder.glob)(".*.tmp*"):
+        m = _TMP.fullmatch(f.name)
+        if m and f.is_file():
+            targets.add(f.parent / m.group("name"))
+    for target in sorted(targets):
+        try:
+            with locked(target):
+                removed += _remove_tmp_of(target)
+        except OutputBusy:
+            continue                       # being written now: its temporary file is live
+        except OSError:
+            continue
+    for f in removed:
+        print(f"taprelax: removed {f}, left by a writer that was killed", file=sys.stderr)
+    return removed
+
+
+def set_aside(path, why):
+    """Rename the damaged file `path` to PATH.corrupt-TIME (never delete it) and say so
+    on stderr; returns the new path."""
+    path = Path(path)
+    stamp = time.strftime("%Y%m%dT%H%M%S")
+    new = path.with_name(f"{path.name}.corrupt-{stamp}")
+    n = 1
+    while new.exists():
+        new, n = path.with_name(f"{path.name}.corrupt-{stamp}-{n}"), n + 1
+    os.replace(path, new)
+    print(f"taprelax: warning: {path} {why}: set aside as {new.name}", file=sys.stderr)
+    return new
 
 
 def write_atomic(ds, path, encoding=None):
@@ -39,6 +120,9 @@ def copy_atomic(src, dst):
 
 def write_text_atomic(path, text):
     atomic(path, lambda tmp: Path(tmp).write_text(text))
+
+
+_HELD = set()      # the locks this process holds (atomic writes under them take no second lock)
 
 
 def lock_path(path):
@@ -72,9 +156,11 @@ def locked(path):
         os.close(fd)
     os.ftruncate(fd, 0)
     os.write(fd, f"{os.getpid()}\n".encode())
+    _HELD.add(os.path.abspath(lock))
     try:
         yield
     finally:
+        _HELD.discard(os.path.abspath(lock))
         try:
             os.unlink(lock)
         except FileNotFoundError:
