@@ -99,6 +99,24 @@ class Realization:
         self.next_tap = int(last.attrs["taps_done"]) + 1
         self._fresh()
 
+    def catch_up(self, earlier):
+        """Reach the state after tap first_tap - 1 when the part before this one is unreadable:
+        from the state at the end of `earlier` (an older part of this realization) or, with
+        None, from the start; the taps in between run again, bit for bit, unrecorded."""
+        if earlier is not None:
+            ds = realization.open_realization(earlier)
+            self.sim.restore(realization.state_of(ds))
+            k0 = int(ds.attrs["taps_done"]) + 1
+        else:
+            self.sim.prepare(stage_rng(self.seed, 0))
+            k0 = 1
+        for k in range(k0, self.first_tap):
+            self.sim.tap(k, stage_rng(self.seed, k))
+            if isinstance(self.sim, RecordsTimeSeries):
+                self.sim.time_series()          # what a recorded tap would have taken out
+        print(f"taprelax: ran taps {k0}..{self.first_tap - 1} again from "
+              f"{earlier if earlier is not None else 'the start'}", file=sys.stderr)
+
     def restore_state(self, path):
         """Start from the state at the end of another part (the segment before this one)."""
         ds = realization.open_realization(path)
@@ -236,6 +254,20 @@ def older_segments(out, first_tap, taps):
     return sorted(older)
 
 
+def earlier_part(path, scene, seed, first_tap, taps):
+    """The readable part of (scene, seed) beside `path` that ends latest before tap
+    first_tap - 1 (the workflow's segment names), or None."""
+    best, best_end = None, -1
+    for f in Path(path).parent.glob("taps~*-*.nc"):
+        span = f.name[len("taps~"):-len(".nc")].split("-")
+        if len(span) != 2 or not all(x.isdigit() for x in span) or f == Path(path):
+            continue
+        end = int(span[1])
+        if best_end < end < first_tap - 1 and incompatibility(f, scene, seed, taps) is None:
+            best, best_end = f, end
+    return best
+
+
 def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_seconds=300.0,
              first_tap=0, start_from=None, supersede=(), record_failure=False, supersede_older=False):
     """Run (or continue) one realization's taps first_tap..taps and write them to `out`.
@@ -269,8 +301,17 @@ def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_sec
         elif p.is_file():
             superseded.append(p)
     candidates = ([out] if resume and out.exists() else []) + superseded + saved
+    upstream, earlier = None, None
     if start_from is not None:
-        upstream = realization.open_realization(start_from)
+        try:
+            upstream = realization.open_realization(start_from)
+        except RealizationFormatError as exc:
+            # a truncated or garbage part before this one: set it aside (the workflow rebuilds
+            # it) and start from the last good earlier part of this realization, or afresh
+            from analysis.store.files import set_aside
+            set_aside(start_from, f"cannot be read ({str(exc).removeprefix(str(start_from) + ' ')})")
+            earlier = earlier_part(start_from, scene, seed, first_tap, taps)
+    if upstream is not None:
         if upstream.attrs.get("status") == "failed":
             if not record_failure:
                 raise RunFailed(f"{start_from} holds a failed run: {upstream.attrs.get('reason')}")
@@ -283,9 +324,11 @@ def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_sec
     chain = find_chain(candidates, scene, seed, first_tap, taps)
     if chain:
         r.continue_from(chain)
-    elif start_from is not None:
+    elif upstream is not None:
         r.restore_state(start_from)
     try:
+        if start_from is not None and upstream is None and not chain:
+            r.catch_up(earlier)
         r.run(progress=progress, checkpoint_seconds=checkpoint_seconds)
     except Exception as exc:
         reason = f"{type(exc).__name__}: {exc}"
