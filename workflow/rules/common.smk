@@ -101,14 +101,62 @@ def figure_targets():
     return [path for name in SWEEPS for pair in analysis_outputs(name).values() for path in pair]
 
 
+def all_segments():
+    return [f for name in SWEEPS for p in SWEEPS[name].scenes for f in segment_files(name, p)]
+
+
 def all_targets():
+    # the realization and segment files are targets themselves: one that was deleted (or set
+    # aside as damaged, below) is rebuilt, and what depends on it follows
     return (
-        ensemble_files()
+        all_segments()
+        + all_realizations()
+        + ensemble_files()
         + figure_targets()
         + [fig for fig, _ in comparison_outputs().values()]
         + ([REPORT, CATALOG_CSV] if SWEEPS else [])
         + ([WORKPRECISION_SUMMARY] if "workprecision" in config else [])
     )
+
+
+def _readable(path):
+    """None if `path` opens as a realization file or part, else why not."""
+    from analysis.store.realization import RealizationFormatError, open_realization
+    try:
+        open_realization(path)
+    except (RealizationFormatError, OSError) as exc:
+        return f"cannot be read ({str(exc).removeprefix(str(path) + ' ')})"
+    return None
+
+
+def check_results():
+    """Before any job: realization and segment files that were truncated or modified since
+    they were written (their SHA-256 in the catalog; files it has no record of must open)
+    are set aside as NAME.corrupt-TIME, so that Snakemake rebuilds them as missing targets;
+    the catalog marks deleted and set-aside realizations; the temporary files killed
+    writers left under results/ are removed.  Only in the main process (a cluster job
+    parses this file again, while other jobs write)."""
+    from analysis.store.files import OutputBusy, clean_stale_tmp, locked, set_aside
+    clean_stale_tmp("results")
+    if not Path(CATALOG).exists():
+        return
+    cat = Catalog(CATALOG)
+    for path, why in cat.damaged(all_segments() + all_realizations(), readable=_readable).items():
+        try:
+            with locked(path):          # never a file a live writer is making
+                new = set_aside(path, why)
+        except OutputBusy:
+            continue
+        cat.set_status(path, "modified", f"{why}; set aside as {new.name}, to be rebuilt")
+    complete = cat.realizations(status="complete", columns=["path"])["path"]
+    for path in complete:
+        if path in _EXPECTED and not Path(path).exists():
+            cat.set_status(path, "missing", "the file is gone; to be rebuilt")
+
+
+if workflow.is_main_process and SWEEPS:
+    _EXPECTED = {str(Path(f).resolve()) for f in all_realizations()}
+    check_results()
 
 
 def simulate_args(wc):
