@@ -651,3 +651,124 @@ def test_the_workflow_runs_a_scene_whose_path_has_spaces_and_quotes_nothing_into
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert (tmp_path / target).is_file()
     assert not list((tmp_path / "results" / "segments").rglob(".*"))      # no lock or probe left behind
+
+
+# --- damaged, deleted and half-written files: set aside, rebuilt, never blocking --------------
+
+def test_a_corrupt_start_from_part_is_set_aside_and_the_segment_runs_from_the_start(capsys, tmp_path, scene):
+    from test_realization import assert_same_realization
+    seg = tmp_path / "seg"
+    first = seg / "taps~0-1.nc"
+    assert cli(capsys, "simulate", scene, "--taps", "1", "--out", first)[0] == 0
+    assert cli(capsys, "simulate", scene, "--taps", "2", "--first-tap", "2", "--start-from", first,
+               "--out", tmp_path / "reference.nc")[0] == 0
+    first.write_bytes(first.read_bytes()[:2000])                    # truncated, as by a full disk
+    rc, err = cli(capsys, "simulate", scene, "--taps", "2", "--first-tap", "2", "--start-from", first,
+                  "--out", seg / "taps~2-2.nc")
+    assert rc == 0 and "set aside" in err and "taps~0-1.nc" in err, err
+    assert not first.exists() and len(list(seg.glob("taps~0-1.nc.corrupt-*"))) == 1
+    assert_same_realization(seg / "taps~2-2.nc", tmp_path / "reference.nc")     # bit for bit
+
+
+def test_a_stale_temporary_file_is_removed_but_never_one_a_live_writer_holds(capsys, tmp_path, scene):
+    from analysis.store.files import clean_stale_tmp, locked
+    out = tmp_path / "r.nc"
+    stale = tmp_path / ".r.nc.99999999.tmp.nc"                   # a writer killed mid-write
+    stale.write_bytes(b"half a file")
+    assert cli(capsys, "simulate", scene, "--taps", "0", "--out", out)[0] == 0
+    assert out.is_file() and not stale.exists()                 # the next writer of r.nc removed it
+    live, other = tmp_path / ".x.nc.123.tmp.nc", tmp_path / ".y.nc.456.tmp.nc"
+    live.write_bytes(b"being written")
+    other.write_bytes(b"left behind")
+    with locked(tmp_path / "x.nc"):                            # x.nc's writer is alive
+        assert clean_stale_tmp(tmp_path) == [other]
+    assert live.exists() and not other.exists()
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_a_lock_left_by_a_killed_run_does_not_block_the_next(capsys, tmp_path, scene, sig):
+    import signal
+    import subprocess
+    import sys
+    import time
+    from analysis.store.files import lock_path
+    out = tmp_path / "r.nc"
+    proc = subprocess.Popen([sys.executable, "-m", "analysis.cli", "simulate", str(scene), "--taps", "100000",
+                             "--out", str(out), "--catalog", str(tmp_path / "catalog.sqlite")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not lock_path(out).exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    assert lock_path(out).exists(), proc.communicate()
+    time.sleep(1.0)
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=60)
+    assert "Traceback" not in err
+    if sig == "SIGTERM":              # unwinds: one line, its lock file removed, the catalog says why
+        from analysis.store.catalog import Catalog
+        assert proc.returncode == 143 and "SIGTERM" in err and not lock_path(out).exists(), err
+        assert "SIGTERM" in Catalog(tmp_path / "catalog.sqlite").realizations()["reason"][0]
+    assert not out.exists()
+    assert cli(capsys, "simulate", scene, "--taps", "0", "--out", out)[0] == 0     # not blocked
+    assert not lock_path(out).exists()
+
+
+def test_the_workflow_rebuilds_deleted_truncated_and_modified_files_and_the_catalog_agrees(capsys, tmp_path):
+    """One realization in two segment jobs: deleted, truncated (a segment) and modified
+    files are seen before any job (set aside, named), rebuilt bit for bit, and the
+    catalog and `pull` never report a damaged file as good."""
+    import shutil
+    import subprocess
+    import sys
+    import netCDF4
+    from analysis.store.catalog import Catalog
+    from test_realization import assert_same_realization
+    cfg = {"sweeps": {"s": {"scene": str(MC_TINY), "seeds": 1, "taps": 2, "segment": {"taps": 1},
+                            "sweep": {"tap.gamma": [0.2]}, "analyses": ["nu_vs_tap"]}}}
+    write_config(tmp_path, cfg)
+
+    def snakemake(*extra):
+        proc = subprocess.run([sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path),
+                               "--configfile", str(tmp_path / "sweep.yaml"), "--cores", "1", *extra],
+                              capture_output=True, text=True, cwd=tmp_path)
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+        return proc.stdout + proc.stderr
+
+    def planned():
+        out = snakemake("-n")
+        return {} if "Nothing to be done" in out else {
+            r: int(n) for r, n in __import__("re").findall(r"^(simulate_mc|realization|aggregate)\s+(\d+)$", out, 8)}
+
+    snakemake()
+    real = tmp_path / "results/realizations/s/gamma~0.2/seed~0.nc"
+    segs = sorted((tmp_path / "results/segments/s/gamma~0.2/seed~0").glob("taps~*.nc"))
+    assert [p.name for p in segs] == ["taps~0-1.nc", "taps~2-2.nc"]
+    keep = tmp_path / "keep"
+    keep.mkdir()
+    for f in [real] + segs:
+        shutil.copyfile(f, keep / f.name)
+    cat = Catalog(tmp_path / "results/catalog.sqlite")
+
+    real.unlink()                                                   # deleted: rebuilt from its segments
+    assert planned() == {"realization": 1, "aggregate": 1}
+    assert cat.realizations(columns=["status"])["status"][0] == "missing"
+    rc, err = cli(capsys, "pull", "--db", tmp_path / "results/catalog.sqlite", "--sweep", "s", "--out", tmp_path / "p.nc")
+    assert rc == 2 and real.name in err
+
+    segs[1].write_bytes(segs[1].read_bytes()[:3000])               # truncated segment
+    with netCDF4.Dataset(segs[0], "a") as ds:                       # modified segment (same size)
+        ds["nu"][0] = 0.5
+    out = snakemake()
+    assert "taps~0-1.nc" in out and "taps~2-2.nc" in out and "set aside" in out
+    assert len(list(segs[0].parent.glob("*.corrupt-*"))) == 2      # kept, not deleted
+    for f in [real] + segs:
+        assert_same_realization(f, keep / f.name)                   # rebuilt bit for bit
+    assert planned() == {}
+    assert cat.realizations(columns=["status"])["status"][0] == "complete" and cat.sync() == 0
+
+    with netCDF4.Dataset(real, "a") as ds:                          # modified realization
+        ds["nu"][0] = 0.5
+    rc, err = cli(capsys, "pull", "--db", tmp_path / "results/catalog.sqlite", "--sweep", "s", "--out", tmp_path / "p.nc")
+    assert rc == 2 and real.name in err and "SHA-256" in err and "rerun the workflow" in err
+    assert planned() == {"realization": 1, "aggregate": 1}          # set aside, to be combined again
+    assert cat.realizations(columns=["status"])["status"][0] == "modified"
