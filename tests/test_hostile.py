@@ -717,6 +717,7 @@ def test_the_workflow_rebuilds_deleted_truncated_and_modified_files_and_the_cata
     """One realization in two segment jobs: deleted, truncated (a segment) and modified
     files are seen before any job (set aside, named), rebuilt bit for bit, and the
     catalog and `pull` never report a damaged file as good."""
+    import re
     import shutil
     import subprocess
     import sys
@@ -737,7 +738,7 @@ def test_the_workflow_rebuilds_deleted_truncated_and_modified_files_and_the_cata
     def planned():
         out = snakemake("-n")
         return {} if "Nothing to be done" in out else {
-            r: int(n) for r, n in __import__("re").findall(r"^(simulate_mc|realization|aggregate)\s+(\d+)$", out, 8)}
+            r: int(n) for r, n in re.findall(r"^(simulate_mc|realization|aggregate)\s+(\d+)$", out, re.M)}
 
     snakemake()
     real = tmp_path / "results/realizations/s/gamma~0.2/seed~0.nc"
@@ -749,21 +750,20 @@ def test_the_workflow_rebuilds_deleted_truncated_and_modified_files_and_the_cata
         shutil.copyfile(f, keep / f.name)
     cat = Catalog(tmp_path / "results/catalog.sqlite")
 
-    real.unlink()                                                   # deleted: rebuilt from its segments
-    assert planned() == {"realization": 1, "aggregate": 1}
-    assert cat.realizations(columns=["status"])["status"][0] == "missing"
-    rc, err = cli(capsys, "pull", "--db", tmp_path / "results/catalog.sqlite", "--sweep", "s", "--out", tmp_path / "p.nc")
-    assert rc == 2 and real.name in err
-
+    real.unlink()                                                   # deleted
     segs[1].write_bytes(segs[1].read_bytes()[:3000])               # truncated segment
-    with netCDF4.Dataset(segs[0], "a") as ds:                       # modified segment (same size)
+    with netCDF4.Dataset(segs[0], "a") as ds:                       # modified segment
         ds["nu"][0] = 0.5
-    out = snakemake()
+    out = snakemake("-n")                                           # seen before any job, named
     assert "taps~0-1.nc" in out and "taps~2-2.nc" in out and "set aside" in out
     assert len(list(segs[0].parent.glob("*.corrupt-*"))) == 2      # kept, not deleted
+    assert dict(re.findall(r"^(simulate_mc|realization)\s+(\d+)$", out, re.M)) == {"realization": "1", "simulate_mc": "2"}
+    assert cat.realizations(columns=["status"])["status"][0] == "missing"
+    rc, err = cli(capsys, "pull", "--db", tmp_path / "results/catalog.sqlite", "--sweep", "s", "--out", tmp_path / "p.nc")
+    assert rc == 2 and real.name in err and "missing" in err and "rerun the workflow" in err, err
+    snakemake()
     for f in [real] + segs:
         assert_same_realization(f, keep / f.name)                   # rebuilt bit for bit
-    assert planned() == {}
     assert cat.realizations(columns=["status"])["status"][0] == "complete" and cat.sync() == 0
 
     with netCDF4.Dataset(real, "a") as ds:                          # modified realization

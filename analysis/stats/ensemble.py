@@ -149,6 +149,11 @@ def summarize(ds: xr.Dataset, variables=("nu", "coordination", "height", "nu_glo
 def pull(catalog, sweep, where=None):
     """The ensemble cube of a sweep's complete realizations in the catalog."""
     from analysis.store.catalog import CatalogError
+    damaged = catalog.realizations(sweep=sweep, status=["missing", "modified"], where=where)
+    if len(damaged):
+        raise CatalogError(f"{len(damaged)} realization file(s) of sweep '{sweep}' are {damaged['status'][0]} "
+                           f"(first: {damaged['path'][0]}): rerun the workflow to rebuild them, "
+                           "or leave them out with --where")
     df = catalog.realizations(sweep=sweep, status="complete", where=where)
     if not len(df):
         raise CatalogError(f"no complete realizations of sweep '{sweep}' match {where or {}} in {catalog.path}")
