@@ -178,6 +178,14 @@ def simulate_args(wc):
     return " ".join(args)
 
 
+def simulate_group(wc):
+    """The job group of a segment's job: "simulate" for a realization run as one job, so that
+    a cluster profile can batch k of them into one cluster job (`--group-components
+    simulate=k`, series on one core, time limits summed); none for a chained realization,
+    whose segments must stay separate jobs (a group would run them all in one)."""
+    return "simulate" if len(SWEEPS[wc.sweep].segments[wc.point]) == 1 else None
+
+
 def failures_of(wc):
     """How often this segment's job has failed (a parameter of the job: a new failure reruns it)."""
     return FAILURES.get(str(Path(segment_file(wc.sweep, wc.point, wc.first, wc.last)).resolve()), 0)

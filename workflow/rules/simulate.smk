@@ -8,6 +8,8 @@
 # `realization` combines the segments into results/realizations/, bit for bit
 # one uninterrupted run.  A run that fails is written with status "failed" and
 # its reason, so the rest of the sweep goes on; the next run retries it.
+# On a cluster, realizations of one segment form the job group "simulate": the
+# SLURM profile batches k of them into one cluster job (see its group-components).
 
 
 rule simulate_mc:
@@ -25,6 +27,8 @@ rule simulate_mc:
         point=".+",
         first=r"\d+",
         last=r"\d+",
+    group:
+        simulate_group
     params:
         args=simulate_args,
         attempt=failures_of,
