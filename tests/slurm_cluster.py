@@ -1,7 +1,8 @@
 """A single-node SLURM cluster brought up by hand for tests (munged, slurmctld, slurmd as root).
 
 Everything lives in one scratch folder: the munge key and socket, slurm.conf
-(one node, one partition, no accounting), state and spool directories, logs.
+(one node, one partition, no accounting), state and spool directories, logs;
+every finished job is a line of log/jobcomp.txt (JobId=..., TimeLimit=...).
 Clients find it through SLURM_CONF.  The daemons are stopped by process id.
 """
 import os
@@ -62,7 +63,8 @@ SelectType=select/cons_tres
 SelectTypeParameters=CR_Core
 AccountingStorageType=accounting_storage/none
 JobAcctGatherType=jobacct_gather/none
-JobCompType=jobcomp/none
+JobCompType=jobcomp/filetxt
+JobCompLoc={root / 'log' / 'jobcomp.txt'}
 MailProg=/bin/true
 NodeName={host} CPUs={cpus} RealMemory={memory_mb} State=UNKNOWN
 PartitionName=debug Nodes={host} Default=YES MaxTime=INFINITE State=UP
