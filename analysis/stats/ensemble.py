@@ -162,6 +162,11 @@ def summarize(ds: xr.Dataset, variables=("nu", "coordination", "height", "nu_glo
 def pull(catalog, sweep, where=None):
     """The ensemble cube of a sweep's complete realizations in the catalog."""
     from analysis.store.catalog import CatalogError
+    damaged = catalog.realizations(sweep=sweep, status=["missing", "modified"], where=where)
+    if len(damaged):
+        raise CatalogError(f"{len(damaged)} realization file(s) of sweep '{sweep}' are {damaged['status'][0]} "
+                           f"(first: {damaged['path'][0]}): rerun the workflow to rebuild them, "
+                           "or leave them out with --where")
     df = catalog.realizations(sweep=sweep, status="complete", where=where)
     if not len(df):
         raise CatalogError(f"no complete realizations of sweep '{sweep}' match {where or {}} in {catalog.path}")
@@ -169,6 +174,12 @@ def pull(catalog, sweep, where=None):
     if missing:
         raise CatalogError(f"{len(missing)} realization file(s) of sweep '{sweep}' listed as complete are gone "
                            f"(first: {missing[0]}): run `taprelax catalog --sync` and rerun the workflow")
+    from analysis.store.catalog import sha256
+    changed = [p for p, c in zip(df["path"], df["checksum"]) if c and sha256(p) != c]
+    if changed:
+        raise CatalogError(f"{len(changed)} realization file(s) of sweep '{sweep}' differ from the SHA-256 the catalog "
+                           f"recorded when they were written (modified or truncated; first: {changed[0]}): rerun the "
+                           "workflow, which sets them aside and rebuilds them, or leave them out with --where")
     swept = catalog.points(df["path"])
     points = []
     for path, seed in zip(df["path"], df["seed"]):

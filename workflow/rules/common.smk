@@ -119,14 +119,62 @@ def figure_targets():
     return [path for name in SWEEPS for pair in analysis_outputs(name).values() for path in pair]
 
 
+def all_segments():
+    return [f for name in SWEEPS for p in SWEEPS[name].scenes for f in segment_files(name, p)]
+
+
 def all_targets():
+    # the realization and segment files are targets themselves: one that was deleted (or set
+    # aside as damaged, below) is rebuilt, and what depends on it follows
     return (
-        ensemble_files()
+        all_segments()
+        + all_realizations()
+        + ensemble_files()
         + figure_targets()
         + [fig for fig, _ in comparison_outputs().values()]
         + ([REPORT, CATALOG_CSV] if SWEEPS else [])
         + ([WORKPRECISION_SUMMARY] if "workprecision" in config else [])
     )
+
+
+def _readable(path):
+    """None if `path` opens as a realization file or part, else why not."""
+    from analysis.store.realization import RealizationFormatError, open_realization
+    try:
+        open_realization(path)
+    except (RealizationFormatError, OSError) as exc:
+        return f"cannot be read ({str(exc).removeprefix(str(path) + ' ')})"
+    return None
+
+
+def check_results():
+    """Before any job: realization and segment files that were truncated or modified since
+    they were written (their SHA-256 in the catalog; files it has no record of must open)
+    are set aside as NAME.corrupt-TIME, so that Snakemake rebuilds them as missing targets;
+    the catalog marks deleted and set-aside realizations; the temporary files killed
+    writers left under results/ are removed.  Only in the main process (a cluster job
+    parses this file again, while other jobs write)."""
+    from analysis.store.files import OutputBusy, clean_stale_tmp, locked, set_aside
+    clean_stale_tmp("results")
+    if not Path(CATALOG).exists():
+        return
+    cat = Catalog(CATALOG)
+    for path, why in cat.damaged(all_segments() + all_realizations(), readable=_readable).items():
+        try:
+            with locked(path):          # never a file a live writer is making
+                new = set_aside(path, why)
+        except OutputBusy:
+            continue
+        cat.set_status(path, "modified", f"{why}; set aside as {new.name}, to be rebuilt")
+    complete = cat.realizations(status="complete", columns=["path"])["path"]
+    for path in complete:
+        if path in _EXPECTED and not Path(path).exists():
+            cat.set_status(path, "missing", "the file is gone; to be rebuilt")
+
+
+if workflow.is_main_process and SWEEPS:
+    _EXPECTED = {str(Path(f).resolve()) for f in all_realizations()}
+    check_results()
 
 
 def simulate_args(wc):
@@ -155,6 +203,18 @@ def twin_bed(wc):
     if twin is None or int(wc.first) != 0:
         return []
     return [REALIZATION.format(sweep=twin[0], point=twin[1])]
+
+
+def simulate_group(wc):
+    """The job group of a segment's job: "simulate" for a realization run as one job, so that
+    a cluster profile can batch k of them into one cluster job (`--group-components
+    simulate=k`, series on one core, time limits summed); none for a chained realization,
+    whose segments must stay separate jobs (a group would run them all in one), and none for
+    a realization that takes its bed from another sweep's or gives one (a group would hold
+    jobs linked through the realization rule outside it)."""
+    sw = SWEEPS[wc.sweep]
+    linked = wc.point in sw.beds or any(src == wc.sweep for s in SWEEPS.values() for src, _ in s.beds.values())
+    return "simulate" if len(sw.segments[wc.point]) == 1 and not linked else None
 
 
 def failures_of(wc):
