@@ -31,7 +31,8 @@ def snakemake(workdir, *extra, check=True):
 
 def planned(workdir):
     """{rule: jobs} that a run would execute now (from a dry run's job stats)."""
-    out = snakemake(workdir, "-n").stdout + snakemake(workdir, "-n").stderr
+    proc = snakemake(workdir, "-n")
+    out = proc.stdout + proc.stderr
     if "Nothing to be done" in out:
         return {}
     block = out.split("Job stats:")[1].split("\n\n")[0]

@@ -119,8 +119,11 @@ def figure_targets():
     return [path for name in SWEEPS for pair in analysis_outputs(name).values() for path in pair]
 
 
-def all_segments():
-    return [f for name in SWEEPS for p in SWEEPS[name].scenes for f in segment_files(name, p)]
+def all_segments(adaptive=False):
+    """Every segment file of the sweeps with a seed count (with adaptive=True also every one
+    an adaptive sweep may come to run: its decisions, not the targets, ask for those)."""
+    return [f for name in SWEEPS if adaptive or not SWEEPS[name].adaptive
+            for p in SWEEPS[name].scenes for f in segment_files(name, p)]
 
 
 def all_targets():
@@ -159,7 +162,8 @@ def check_results():
     if not Path(CATALOG).exists():
         return
     cat = Catalog(CATALOG)
-    for path, why in cat.damaged(all_segments() + all_realizations(), readable=_readable).items():
+    every = all_segments(adaptive=True) + [f for name in SWEEPS for f in realization_files(name)]
+    for path, why in cat.damaged(every, readable=_readable).items():
         try:
             with locked(path):          # never a file a live writer is making
                 new = set_aside(path, why)
@@ -173,7 +177,7 @@ def check_results():
 
 
 if workflow.is_main_process and SWEEPS:
-    _EXPECTED = {str(Path(f).resolve()) for f in all_realizations()}
+    _EXPECTED = {str(Path(f).resolve()) for name in SWEEPS for f in realization_files(name)}
     check_results()
 
 
