@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import xarray as xr
 
 from slurm_cluster import available, slurm_cluster
 from test_realization import assert_same_realization
@@ -47,12 +48,19 @@ def test_smoke_sweep_on_slurm_equals_a_local_run(tmp_path, monkeypatch):
         cfg = yaml.safe_load((d / "sweep.yaml").read_text())
         cfg["sweeps"]["smoke_dilation"]["seeds"] = n_grouped
         (d / "sweep.yaml").write_text(yaml.safe_dump(cfg))
-    _run(local, dict(os.environ), "--cores", "2")
+    # the realizations only (the analyses are tested locally in test_workflow); on the cluster
+    # also one ensemble, so that a post-processing rule runs as a SLURM job too
+    from analysis.config.sweep import load_sweeps
+    from analysis.run.cost import seconds_per_tap, slurm_runtime_minutes
+    monkeypatch.chdir(cluster)                     # the scene paths are relative to the working directory
+    sweeps = load_sweeps(yaml.safe_load((cluster / "sweep.yaml").read_text()), seconds_per_tap)
+    targets = [f"results/realizations/{name}/{p}.nc" for name, sw in sweeps.items() for p in sw.scenes]
+    _run(local, dict(os.environ), "--cores", "2", *targets)
     with slurm_cluster(tmp_path / "slurm") as env:
         proc = _run(cluster, env, "--workflow-profile", str(ROOT / "workflow" / "profiles" / "slurm"),
                     "--slurm-no-account", "--slurm-status-command", "squeue",
                     "--slurm-init-seconds-before-status-checks", "1", "--jobs", "4", "--latency-wait", "5",
-                    "--group-components", f"simulate={k}")
+                    "--group-components", f"simulate={k}", *targets, "results/datasets/smoke/ensemble.nc")
         jobs = subprocess.run(["squeue", "-h"], env=env, capture_output=True, text=True).stdout
         assert jobs.strip() == ""                     # nothing left on the cluster
         completed = (tmp_path / "slurm" / "log" / "jobcomp.txt").read_text()
@@ -64,11 +72,7 @@ def test_smoke_sweep_on_slurm_equals_a_local_run(tmp_path, monkeypatch):
     segments = [j for j, log in submitted if "/rule_simulate_mc/" in log]
     assert len(groups) == math.ceil(n_grouped / k) == 2       # 4 realizations in 2 SLURM jobs
     assert len(segments) == 4 * 2                             # chained: each segment its own job
-    from analysis.config.sweep import load_sweeps
-    from analysis.run.cost import seconds_per_tap, slurm_runtime_minutes
-    monkeypatch.chdir(cluster)                     # the scene paths are relative to the working directory
-    one = {slurm_runtime_minutes(sc, 0, 2) for sc in load_sweeps(yaml.safe_load(
-        (cluster / "sweep.yaml").read_text()), seconds_per_tap)["smoke_dilation"].scenes.values()}
+    one = {slurm_runtime_minutes(sc, 0, 2) for sc in sweeps["smoke_dilation"].scenes.values()}
     assert len(one) == 1
     single = one.pop()                                       # the time limit of one realization's job
     minutes = sorted(_minutes(limit[j]) for j in groups)
@@ -78,7 +82,8 @@ def test_smoke_sweep_on_slurm_equals_a_local_run(tmp_path, monkeypatch):
     assert [p.relative_to(local) for p in a] == [p.relative_to(cluster) for p in b] and len(a) == 4 + n_grouped
     for x, y in zip(a, b):
         assert_same_realization(x, y)
-    assert (cluster / "results" / "figures" / "smoke_nu_vs_tap.png").exists()
+    with xr.open_dataset(cluster / "results/datasets/smoke/ensemble.nc") as ens:
+        assert ens["nu"].sizes["seed"] == 2 and ens["nu"].notnull().all()
 
 
 def _minutes(limit):

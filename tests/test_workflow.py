@@ -136,22 +136,21 @@ def test_pull_gives_the_cube_and_the_catalog_lists_what_is_in_progress(workdir, 
 
 def test_changing_one_value_reruns_only_its_realizations(workdir):
     write_sweep(workdir, sweep={"tap.gamma": [0.2, 0.3]})
-    plan = planned(workdir)
+    plan = planned(workdir)        # the plan is the claim: running it is what the next tests do
     assert plan["simulate_mc"] == 2 * 2 and plan["aggregate"] == 1     # two segments for each new realization
-    snakemake(workdir)
 
 
 def test_adding_a_seed_runs_one_realization_per_point(workdir):
-    write_sweep(workdir, sweep={"tap.gamma": [0.2, 0.3]}, seeds=3)
+    write_sweep(workdir, seeds=3)
     assert planned(workdir)["simulate_mc"] == 2 * 2
     snakemake(workdir)
 
 
 def test_raising_taps_continues_from_checkpoints_bit_for_bit(workdir, tmp_path):
-    target = workdir / "results/realizations/smoke/gamma~0.3/seed~1.nc"
+    target = workdir / "results/realizations/smoke/gamma~0.4/seed~1.nc"
     with xr.open_dataset(target) as ds:
         old_wall = ds["wall_time"].values.copy()
-    write_sweep(workdir, sweep={"tap.gamma": [0.2, 0.3]}, seeds=3, taps=3)
+    write_sweep(workdir, seeds=3, taps=3)
     assert planned(workdir)["simulate_mc"] == 6        # one more segment per realization, nothing rerun
     snakemake(workdir)
     with xr.open_dataset(target) as ds:
@@ -160,7 +159,7 @@ def test_raising_taps_continues_from_checkpoints_bit_for_bit(workdir, tmp_path):
         assert (ds["wall_time"].values[:3] == old_wall).all()
     from analysis.cli import main
     fresh = tmp_path / "fresh.nc"
-    assert main(["simulate", str(workdir / "config/scenes/mc_tiny.yaml"), "--set", "tap.gamma=0.3",
+    assert main(["simulate", str(workdir / "config/scenes/mc_tiny.yaml"), "--set", "tap.gamma=0.4",
                  "--seed", "1", "--taps", "3", "--out", str(fresh)]) == 0
     assert_same_realization(target, fresh)
 

@@ -206,7 +206,7 @@ def product_voronoi(ens, swept, realization_files=(), points=(), snapshot=None, 
     ds = xr.combine_by_coords(pieces, combine_attrs="override", data_vars="all")
     ds.attrs = {}
     for d in swept:
-        ds[d].attrs.update(ens[d].attrs if d in ens.coords else {})
+        ds[d].attrs.update(ens[d].attrs if ens is not None and d in ens.coords else {})
     dims = list(swept) + ["voronoi_tap"]
     shape = [ds.sizes[d] for d in dims]
     index = {d: list(ds[d].values) for d in dims}
