@@ -55,12 +55,21 @@ def test_smoke_sweep_on_slurm_equals_a_local_run(tmp_path, monkeypatch):
     monkeypatch.chdir(cluster)                     # the scene paths are relative to the working directory
     sweeps = load_sweeps(yaml.safe_load((cluster / "sweep.yaml").read_text()), seconds_per_tap)
     targets = [f"results/realizations/{name}/{p}.nc" for name, sw in sweeps.items() for p in sw.scenes]
-    _run(local, dict(os.environ), "--cores", "2", *targets)
+    # the local run: each realization by the command line in this process (one uninterrupted
+    # run equals its chained segments bit for bit: test_workflow), cheaper than a second workflow
+    from analysis.cli import main
+    for name, sw in sweeps.items():
+        for p in sw.scenes:
+            out = local / f"results/realizations/{name}/{p}.nc"
+            out.parent.mkdir(parents=True, exist_ok=True)
+            assert main(["simulate", str(local / sw.scene_path), *(a for s in sw.sets[p] for a in ("--set", s)),
+                         "--seed", str(sw.seeds[p]), "--taps", str(sw.taps), "--out", str(out)]) == 0
     with slurm_cluster(tmp_path / "slurm") as env:
         proc = _run(cluster, env, "--workflow-profile", str(ROOT / "workflow" / "profiles" / "slurm"),
                     "--slurm-no-account", "--slurm-status-command", "squeue",
-                    "--slurm-init-seconds-before-status-checks", "1", "--jobs", "4", "--latency-wait", "5",
-                    "--group-components", f"simulate={k}", *targets, "results/datasets/smoke/ensemble.nc")
+                    "--slurm-init-seconds-before-status-checks", "1", "--group-components", f"simulate={k}",
+                    "--jobs", "4", "--latency-wait", "5",       # one-value options before the targets
+                    *targets, "results/datasets/smoke/ensemble.nc")
         jobs = subprocess.run(["squeue", "-h"], env=env, capture_output=True, text=True).stdout
         assert jobs.strip() == ""                     # nothing left on the cluster
         completed = (tmp_path / "slurm" / "log" / "jobcomp.txt").read_text()

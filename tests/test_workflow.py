@@ -143,7 +143,7 @@ def test_changing_one_value_reruns_only_its_realizations(workdir):
 def test_adding_a_seed_runs_one_realization_per_point(workdir):
     write_sweep(workdir, seeds=3)
     assert planned(workdir)["simulate_mc"] == 2 * 2
-    snakemake(workdir)
+    snakemake(workdir, "--until", "realization")      # the realizations; the analyses follow in a later run
 
 
 def test_raising_taps_continues_from_checkpoints_bit_for_bit(workdir, tmp_path):
@@ -152,7 +152,7 @@ def test_raising_taps_continues_from_checkpoints_bit_for_bit(workdir, tmp_path):
         old_wall = ds["wall_time"].values.copy()
     write_sweep(workdir, seeds=3, taps=3)
     assert planned(workdir)["simulate_mc"] == 6        # one more segment per realization, nothing rerun
-    snakemake(workdir)
+    snakemake(workdir, "--until", "realization")
     with xr.open_dataset(target) as ds:
         assert ds.sizes["tap"] == 4
         # taps 0..2 came from the checkpoint: their recorded wall times are the old ones
