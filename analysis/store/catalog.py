@@ -99,7 +99,7 @@ class Catalog:
                 raise CatalogError(f"no results database at {path}")
             try:
                 with closing(self._connect()) as db:
-                    tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+                    tables = _tables(db)
             except sqlite3.DatabaseError as exc:
                 raise CatalogError(f"results database {path} is not an SQLite database ({exc})") from None
             if not {"realizations", "datasets"} <= tables:
@@ -209,7 +209,7 @@ class Catalog:
         changed).  A file with no record is checked by `readable(path)` (None when it is
         fine, else why not) and then recorded; so is a file whose content is unchanged."""
         with closing(self._connect()) as db:
-            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+            tables = _tables(db)
             files = ({k: (c, s, m) for k, c, s, m in db.execute("SELECT path, checksum, size, mtime_ns FROM files")}
                      if "files" in tables else {})
             complete = dict(db.execute("SELECT path, checksum FROM realizations WHERE checksum IS NOT NULL"))
@@ -250,7 +250,7 @@ class Catalog:
         remove the temporary files killed writers left beside the files the catalog knows."""
         from analysis.store.files import clean_stale_tmp
         with closing(self._connect()) as db:
-            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+            tables = _tables(db)
             keys = [r[0] for r in db.execute("SELECT path FROM realizations")]
             keys += [r[0] for r in db.execute("SELECT path FROM files")] if "files" in tables else []
         for folder in sorted({self._file(k).parent for k in keys}):
@@ -337,7 +337,7 @@ class Catalog:
         """The adaptive points as a DataFrame: sweep, point, round, seeds, error, target, met,
         hit_max (the point stopped at `max` without meeting its target), more, core_hours."""
         with closing(self._connect()) as db:
-            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+            tables = _tables(db)
             if "adaptive" not in tables:
                 return pd.DataFrame(columns=["sweep", "point", "round", "seeds", "error", "target", "met",
                                              "hit_max", "more", "core_hours", "updated"])
@@ -366,6 +366,11 @@ def intensity_of(ds):
                 break
         out[column] = value
     return out
+
+
+def _tables(db):
+    """The names of the tables in the open database `db`."""
+    return {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
 
 
 def _listing(names, n=60):

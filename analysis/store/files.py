@@ -15,7 +15,7 @@ import re
 import shutil
 import sys
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 
@@ -34,7 +34,7 @@ def atomic(path, write):
     temporary files of `path` that killed writers left."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with (_nothing() if os.path.abspath(lock_path(path)) in _HELD else locked(path)):
+    with (nullcontext() if os.path.abspath(lock_path(path)) in _HELD else locked(path)):
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
         _remove_tmp_of(path, keep=tmp)
         try:
@@ -43,11 +43,6 @@ def atomic(path, write):
         finally:
             if tmp.exists():
                 tmp.unlink()
-
-
-@contextmanager
-def _nothing():
-    yield
 
 
 def _remove_tmp_of(path, keep=None):
