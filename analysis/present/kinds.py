@@ -6,29 +6,42 @@ enums of analysis names must list exactly these (tests/test_layout.py), and the
 workflow's `analysis` rule takes its wildcard from here.
 """
 from dataclasses import dataclass
-from typing import Callable
-
-from analysis.present import figures, products, sections
+from importlib import import_module
 
 
 @dataclass(frozen=True)
 class AnalysisKind:
+    """An analysis kind by the names of its three functions in analysis.present.products,
+    .figures and .sections, imported when first used: the workflow reads this registry on
+    every Snakemake start (and every cluster job), and matplotlib and scipy.optimize,
+    which those modules import, cost it about 2 s."""
     name: str
-    product: Callable     # (ensemble, swept, **options) -> figure-ready Dataset
-    figure: Callable      # (dataset, swept, path, title) -> None, writes the PNG
-    section: Callable     # (dataset, swept) -> report lines
+    product_name: str     # (ensemble, swept, **options) -> figure-ready Dataset
+    figure_name: str      # (dataset, swept, path, title) -> None, writes the PNG
+    section_name: str     # (dataset, swept) -> report lines
+
+    @property
+    def product(self):
+        return getattr(import_module("analysis.present.products"), self.product_name)
+
+    @property
+    def figure(self):
+        return getattr(import_module("analysis.present.figures"), self.figure_name)
+
+    @property
+    def section(self):
+        return getattr(import_module("analysis.present.sections"), self.section_name)
 
 
 KINDS = {k.name: k for k in (
-    AnalysisKind("nu_vs_tap", products.product_nu_vs_tap, figures.nu_against_taps, sections.nu_vs_tap),
-    AnalysisKind("nu_vs_parameter", products.product_nu_vs_parameter, figures.nu_vs_parameter,
-                 sections.nu_vs_parameter),
-    AnalysisKind("fits", products.product_fits, figures.fits, sections.fits),
-    AnalysisKind("profiles", products.product_profiles, figures.profiles, sections.profiles),
-    AnalysisKind("coordination", products.product_coordination, figures.coordination, sections.coordination),
-    AnalysisKind("voronoi", products.product_voronoi, figures.voronoi, sections.voronoi),
-    AnalysisKind("portrait", products.product_portrait, figures.portrait, sections.portrait),
-    AnalysisKind("nu_vs_time", products.product_nu_vs_time, figures.nu_vs_time, sections.nu_vs_time),
+    AnalysisKind("nu_vs_tap", "product_nu_vs_tap", "nu_against_taps", "nu_vs_tap"),
+    AnalysisKind("nu_vs_parameter", "product_nu_vs_parameter", "nu_vs_parameter", "nu_vs_parameter"),
+    AnalysisKind("fits", "product_fits", "fits", "fits"),
+    AnalysisKind("profiles", "product_profiles", "profiles", "profiles"),
+    AnalysisKind("coordination", "product_coordination", "coordination", "coordination"),
+    AnalysisKind("voronoi", "product_voronoi", "voronoi", "voronoi"),
+    AnalysisKind("portrait", "product_portrait", "portrait", "portrait"),
+    AnalysisKind("nu_vs_time", "product_nu_vs_time", "nu_vs_time", "nu_vs_time"),
 )}
 
 
