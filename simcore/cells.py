@@ -327,20 +327,38 @@ def _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, out_
         nb_count[i] = k
 
 
+def _row_storage(e_total):
+    """img (e_total, 3), shx, shz (float64) and nbr, rev (int32), views of one numpy
+    allocation.  Why: a trial reads a random row and an accepted move writes ~13 more,
+    so on large beds nearly every access missed the TLB with 4 KiB pages (55 296
+    spheres: 55 MB of rows).  numpy's allocator asks the kernel for transparent huge
+    pages for blocks of 4 MiB and more (madvise), which one block for all five arrays
+    reaches from about 4000 spheres on (48 B per entry, ~21 entries per sphere);
+    numba's allocator, which built them before, does not (docs/MODELS.md, MC cost)."""
+    buf = np.empty(48 * e_total, dtype=np.uint8)
+    img = buf[:24 * e_total].view(np.float64).reshape(e_total, 3)
+    shx = buf[24 * e_total:32 * e_total].view(np.float64)
+    shz = buf[32 * e_total:40 * e_total].view(np.float64)
+    nbr = buf[40 * e_total:44 * e_total].view(np.int32)
+    rev = buf[44 * e_total:].view(np.int32)
+    return img, nbr, rev, shx, shz
+
+
 @njit(cache=True)
-def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, slack):
-    n = pos.shape[0]
-    start = np.empty(n + 1, dtype=np.int32)
-    deg = np.empty(n, dtype=np.int32)
+def _row_starts(nb_count, slack, start):
     start[0] = 0
-    for i in range(n):
+    for i in range(nb_count.shape[0]):
         start[i + 1] = start[i] + ROW_HEAD + nb_count[i] + slack
-    e_total = start[n]
-    img = np.zeros((e_total, 3))
-    nbr = np.full(e_total, -1, dtype=np.int32)
-    rev = np.full(e_total, -1, dtype=np.int32)
-    shx = np.zeros(e_total)
-    shz = np.zeros(e_total)
+
+
+@njit(cache=True)
+def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, img, nbr, rev, shx, shz):
+    n = pos.shape[0]
+    img[:] = 0.0
+    nbr[:] = -1
+    rev[:] = -1
+    shx[:] = 0.0
+    shz[:] = 0.0
     for i in range(n):
         b = start[i]
         for h in range(ROW_HEAD):
@@ -384,10 +402,8 @@ def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, sl
                 if nbr[f] == i:
                     rev[e] = f
                     break
-    return start, deg, img, nbr, rev, shx, shz
 
 
-@njit(cache=True)
 def build_neighbour_rows(pos, lx, lz, skin):
     """Neighbour rows of the laterally wrapped unit spheres `pos`, list radius 1 + skin:
     (start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of), the last
@@ -395,11 +411,8 @@ def build_neighbour_rows(pos, lx, lz, skin):
     neighbour_rows_fit."""
     n = pos.shape[0]
     rc = 1.0 + skin
-    y_lo = pos[0, 1]
-    y_hi = pos[0, 1]
-    for i in range(n):
-        y_lo = min(y_lo, pos[i, 1])
-        y_hi = max(y_hi, pos[i, 1])
+    y_lo = float(pos[:, 1].min())
+    y_hi = float(pos[:, 1].max())
     nx = max(1, int(lx // rc))
     nz = max(1, int(lz // rc))
     span = max(y_hi + rc - y_lo, rc)
@@ -423,8 +436,11 @@ def build_neighbour_rows(pos, lx, lz, skin):
     cand_d2 = np.empty(total)
     _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, cand_j, cand_sx, cand_sz,
                           cand_d2, offsets, True)
-    start, deg, img, nbr, rev, shx, shz = _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2,
-                                                         offsets, ROW_SLACK)
+    start = np.empty(n + 1, dtype=np.int32)
+    deg = np.empty(n, dtype=np.int32)
+    _row_starts(nb_count, ROW_SLACK, start)
+    img, nbr, rev, shx, shz = _row_storage(int(start[n]))
+    _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, img, nbr, rev, shx, shz)
     return start, deg, img, nbr, rev, shx, shz, geom, count, members, slot, cell_of
 
 

@@ -275,7 +275,6 @@ def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
     return done, delta, accepted, rereferenced
 
 
-@njit(cache=True)
 def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
                   adapt_interval, adapt_factor, adapt_acceptance, delta_min, lx, lz, skin, margin,
                   prefetch=True):
