@@ -67,7 +67,8 @@ def test_smoke_sweep_on_slurm_equals_a_local_run(tmp_path, monkeypatch):
     with slurm_cluster(tmp_path / "slurm") as env:
         proc = _run(cluster, env, "--workflow-profile", str(ROOT / "workflow" / "profiles" / "slurm"),
                     "--slurm-no-account", "--slurm-status-command", "squeue",
-                    "--slurm-init-seconds-before-status-checks", "1", "--group-components", f"simulate={k}",
+                    "--slurm-init-seconds-before-status-checks", "1", "--seconds-between-status-checks", "1",
+                    "--group-components", f"simulate={k}",
                     "--jobs", "4", "--latency-wait", "5",       # one-value options before the targets
                     *targets, "results/datasets/smoke/ensemble.nc")
         jobs = subprocess.run(["squeue", "-h"], env=env, capture_output=True, text=True).stdout

@@ -29,9 +29,9 @@ def snakemake(workdir, *extra, check=True):
     return proc
 
 
-def planned(workdir):
+def planned(workdir, *extra):
     """{rule: jobs} that a run would execute now (from a dry run's job stats)."""
-    proc = snakemake(workdir, "-n")
+    proc = snakemake(workdir, "-n", *extra)
     out = proc.stdout + proc.stderr
     if "Nothing to be done" in out:
         return {}
@@ -210,8 +210,8 @@ def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir, t
     final = final.with_suffix(".nc")
     assert final.relative_to(workdir).as_posix() not in set(
         Path(p).relative_to(workdir).as_posix() for p in cat.realizations(status="complete")["path"])
-    snakemake(workdir)
-    assert planned(workdir) == {}
+    snakemake(workdir, "--until", "realization")      # the analyses of a rerun: test_full_run_then_nothing_to_do
+    assert planned(workdir, "--until", "realization") == {}
     df = cat.realizations(status="complete")
     df = df[df["gamma"].isin([0.2, 0.3])]           # the points of the current sweep
     assert len(df) == 6 and set(df["taps_done"]) == {40}
