@@ -383,4 +383,10 @@ def _log_traceback(argv):
 
 
 if __name__ == "__main__":
+    if sys.argv[1:2] == ["simulate"]:
+        # A simulation never holds dask arrays, but xarray imports dask.array (1.4 s, half of
+        # a small job's start-up) for the first Variable it builds whenever dask is
+        # installed; every workflow job runs this module.  dask marked absent in this
+        # process only: xarray then takes it as not installed.
+        sys.modules.setdefault("dask", None)
     sys.exit(main())
