@@ -455,7 +455,7 @@ import io
 import math
 import tempfile
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 FUZZ = settings(max_examples=int(os.environ.get("TAPRELAX_FUZZ_EXAMPLES", "30")), deadline=None, database=None,
@@ -502,6 +502,7 @@ def _leaf_keys(node, out):
 
 @FUZZ
 @given(overrides)
+@example([("model", "{lx: 1e9, lz: 1e9}")])         # found by this test: an unhashable model was a TypeError
 def test_fuzz_scene_overrides_are_accepted_or_refused_naming_the_key(pairs):
     """Any --set strings: a valid scene, or a SceneError that names one of the keys; nothing else."""
     items = [f"{k}={v}" for k, v in pairs]

@@ -197,6 +197,8 @@ def validate(scene: dict) -> dict:
         raise SceneError("a scene must be a mapping of keys to values")
     scene = copy.deepcopy(scene)
     model = scene.get("model")
+    if not isinstance(model, str):      # a mapping or list is unhashable: the schema names it below
+        model = None
     for other, sections in MODEL_ONLY.items():
         if model in MODEL_ONLY and other != model:
             for section in sections:
