@@ -198,8 +198,7 @@ class Catalog:
         st = p.stat()
         digest = sha256(p)
         with closing(self._connect()) as db, db:
-            db.execute("CREATE TABLE IF NOT EXISTS files (path TEXT PRIMARY KEY, checksum TEXT, size INTEGER, "
-                       "mtime_ns INTEGER, updated TEXT)")
+            db.executescript(SCHEMA)      # a catalog made before the files table existed
             db.execute("INSERT OR REPLACE INTO files VALUES (?, ?, ?, ?, ?)",
                        (self._key(p), digest, st.st_size, st.st_mtime_ns, _now()))
 
