@@ -149,6 +149,11 @@ def test_a_binary_an_oversized_and_a_directory_scene_are_refused(tmp_path):
         load_config(tmp_path / "missing.yaml")
 
 
+def test_plan_given_a_scene_says_it_is_a_scene_in_one_line(capsys):
+    rc, err = cli(capsys, "plan", MC_TINY)
+    assert rc == 2 and "is a scene" in err and "taprelax simulate" in err and len(err.splitlines()) == 1, err
+
+
 @pytest.mark.parametrize("override,key", [("tap.gamma=[1,", "tap.gamma"), ("tap.gamma=!!python/object:os.system x", "tap.gamma"),
                                           ("tap.gamma=!custom 1", "tap.gamma"), ("=3", "''"), ("a..b=1", "a..b"),
                                           ("tap gamma=1", "tap gamma"), ("n_particles.x=1", "n_particles")])
