@@ -43,12 +43,6 @@ def observation_params(scene):
                              profile_top=profile_top(scene), contact_cutoff=ob["contact_cutoff"])
 
 
-def initial_positions_from_file(path, n, tap="last"):
-    """Positions (units of d) of a realization file at one of its recorded taps (the
-    final positions, or a snapshot), for initial.state = file."""
-    return _read_bed(path, n, tap)[0]
-
-
 def _read_bed(path, n, tap="last"):
     """(positions in d at `tap`, the file's dataset attributes, the tap read)."""
     from pathlib import Path
