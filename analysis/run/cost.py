@@ -143,15 +143,18 @@ def plan(config_path, db=None):
     within [min, max]), when the catalog has run it before."""
     from analysis.config.sweep import load_config, point_name
     _, sweeps = load_config(config_path, seconds_per_tap)
-    rows = []
+    rows, rates = [], {}
     for name, sw in sweeps.items():
         seconds, longest, disk, jobs = 0.0, 0.0, 0.0, 0
         at_max, per_point = 0.0, {}
         source = "throughput model"
         first = set(sw.rounds()[0]) if sw.adaptive else None
         for pattern, scene in sw.scenes.items():
-            cost = (measured_seconds_per_tap(db, scene["model"], scene["n_particles"]) or 0.0) * (sw.taps + 1) \
-                or realization_seconds(scene, sw.taps)
+            kind = (scene["model"], scene["n_particles"])
+            if kind not in rates:          # one catalog query per (model, N), not two per realization
+                rates[kind] = measured_seconds_per_tap(db, *kind)
+            measured = rates[kind]
+            cost = (measured or 0.0) * (sw.taps + 1) or realization_seconds(scene, sw.taps)
             at_max += cost
             if sw.adaptive:
                 per_point.setdefault(point_name(pattern), []).append(cost)
@@ -159,7 +162,6 @@ def plan(config_path, db=None):
                     continue
             segments = sw.segments[pattern]
             jobs += len(segments)
-            measured = measured_seconds_per_tap(db, scene["model"], scene["n_particles"])
             if measured is not None:
                 seconds += measured * (sw.taps + 1)
                 longest = max(longest, measured * max(b - a + 1 for a, b in segments))
