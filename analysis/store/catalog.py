@@ -194,13 +194,21 @@ class Catalog:
     def record_file(self, path):
         """Record the SHA-256, size and modification time of a file the workflow wrote (a
         segment or a realization), so that a later run can tell it was changed or truncated."""
-        p = Path(path)
-        st = p.stat()
-        digest = sha256(p)
+        self._record_files([path])
+
+    def _record_files(self, paths):
+        """record_file for many files, in one transaction (the first check of a results tree
+        adopts every file it finds)."""
+        rows = []
+        for path in paths:
+            p = Path(path)
+            st = p.stat()
+            rows.append((self._key(p), sha256(p), st.st_size, st.st_mtime_ns, _now()))
+        if not rows:
+            return
         with closing(self._connect()) as db, db:
             db.executescript(SCHEMA)      # a catalog made before the files table existed
-            db.execute("INSERT OR REPLACE INTO files VALUES (?, ?, ?, ?, ?)",
-                       (self._key(p), digest, st.st_size, st.st_mtime_ns, _now()))
+            db.executemany("INSERT OR REPLACE INTO files VALUES (?, ?, ?, ?, ?)", rows)
 
     def damaged(self, paths, readable=None):
         """{path: why} for the existing files among `paths` that differ from what was recorded
@@ -234,8 +242,7 @@ class Catalog:
                 bad[p] = why
             else:
                 adopt.append(p)
-        for p in adopt:
-            self.record_file(p)
+        self._record_files(adopt)
         return bad
 
     def set_status(self, path, status, reason=None):
