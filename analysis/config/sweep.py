@@ -429,8 +429,9 @@ def load_config(path, seconds_per_tap=None):
     config = read_yaml_file(path, "sweep configuration") or {}
     if not isinstance(config, dict):
         raise SceneError(f"sweep configuration {path}: must be a mapping (sweeps: ...), not a {type(config).__name__}")
-    if "sweeps" not in config and {"model", "n_particles"} & set(config):
-        raise SceneError(f"{path} is a scene (it has {', '.join(sorted({'model', 'n_particles'} & set(config)))}), "
+    scene_keys = sorted({"model", "n_particles"} & set(config))
+    if "sweeps" not in config and scene_keys:
+        raise SceneError(f"{path} is a scene (it has {', '.join(scene_keys)}), "
                          "not a sweep configuration (sweeps: {NAME: {scene: ..., sweep: ..., seeds: ...}}, "
                          "e.g. config/config.yaml); a scene runs with `taprelax simulate`")
     schema = yaml.safe_load(resources.files("analysis.config").joinpath("schemas/sweeps.schema.yaml").read_text())
