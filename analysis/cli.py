@@ -333,12 +333,13 @@ def main(argv=None):
     except _configuration_errors() as exc:
         _say("error", exc)
         return 2
-    except KeyboardInterrupt:
-        print("taprelax: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print("; ".join(["taprelax: interrupted", *getattr(exc, "__notes__", [])]), file=sys.stderr)
         return 130
     except Terminated as exc:
-        _say("run failed", f"{exc}; the output's lock is released: rerun the same command "
-                           "(with --resume to continue saved progress)")
+        kept = getattr(exc, "__notes__", None)
+        _say("run failed", "; ".join([str(exc), *(kept or [])]) + "; the output's lock is released: rerun the "
+             + ("same command with --resume" if kept else "same command (with --resume to continue saved progress)"))
         return 143
     except Exception as exc:
         from analysis.run.runner import RunFailed

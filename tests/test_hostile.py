@@ -697,6 +697,9 @@ def test_a_lock_left_by_a_killed_run_does_not_block_the_next(capsys, tmp_path, s
     import subprocess
     import sys
     import time
+    import shutil
+    import xarray as xr
+    from analysis.run.runner import parts_dir
     from analysis.store.files import lock_path
     out = tmp_path / "r.nc"
     proc = subprocess.Popen([sys.executable, "-m", "analysis.cli", "simulate", str(scene), "--taps", "100000",
@@ -714,6 +717,13 @@ def test_a_lock_left_by_a_killed_run_does_not_block_the_next(capsys, tmp_path, s
         from analysis.store.catalog import Catalog
         assert proc.returncode == 143 and "SIGTERM" in err and not lock_path(out).exists(), err
         assert "SIGTERM" in Catalog(tmp_path / "catalog.sqlite").realizations()["reason"][0]
+        # the taps done before the signal are kept as a part for --resume, and the message says so
+        parts = list(parts_dir(out).glob("*.nc"))
+        assert ("are kept in" in err) == bool(parts), err
+        for p in parts:
+            with xr.open_dataset(p) as ds:
+                assert ds.attrs["status"] == "partial"
+        shutil.rmtree(parts_dir(out), ignore_errors=True)      # what the message offers: start afresh
     assert not out.exists()
     assert cli(capsys, "simulate", scene, "--taps", "0", "--out", out)[0] == 0     # not blocked
     assert not lock_path(out).exists()

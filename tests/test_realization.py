@@ -159,6 +159,45 @@ def test_a_failing_tap_keeps_the_completed_taps_and_resume_finishes_them(tmp_pat
     assert_same_realization(long, out)
 
 
+@pytest.mark.parametrize("interrupt", ["KeyboardInterrupt", "Terminated"])
+def test_an_interrupted_run_keeps_its_completed_taps_and_resume_finishes_them(tmp_path, monkeypatch, capsys,
+                                                                                interrupt):
+    """Ctrl-C, or a scheduler's SIGTERM at its time limit (which the CLI turns into Terminated),
+    in the middle of tap 3: taps 0-2, done since the last progress save, are saved as a part
+    with the state before tap 3, the message says where, and --resume finishes the run bit
+    for bit."""
+    from analysis import cli
+    from analysis.run import runner
+    from simcore import mc
+    extra = ["--set", "n_particles=144", "--set", "settle.check_interval_per_particle=350", "--seed", "5",
+             "--taps", "4"]
+    long = tmp_path / "long.nc"
+    assert main(["simulate", SMALL, *extra, "--out", str(long)]) == 0
+    exc = KeyboardInterrupt if interrupt == "KeyboardInterrupt" else cli.Terminated
+    real_tap = mc.MCSimulation.tap
+
+    def interrupted_tap(self, k, rng):
+        if k == 3:
+            raise exc("terminated by signal 15 (SIGTERM)")
+        return real_tap(self, k, rng)
+
+    out = tmp_path / "r.nc"
+    monkeypatch.setattr(mc.MCSimulation, "tap", interrupted_tap)
+    capsys.readouterr()
+    assert main(["simulate", SMALL, *extra, "--out", str(out)]) == (130 if interrupt == "KeyboardInterrupt" else 143)
+    err = capsys.readouterr().err
+    assert not out.exists() and "Traceback" not in err
+    parts = sorted(runner.parts_dir(out).glob("*.nc"))
+    assert [p.name for p in parts] == ["taps~0-2.nc"]
+    assert f"the completed taps 0..2 are kept in {runner.parts_dir(out)}/ (continue with --resume)" in err, err
+    with xr.open_dataset(parts[0]) as ds:
+        assert ds.attrs["status"] == "partial" and ds.attrs["taps_done"] == 2
+    monkeypatch.setattr(mc.MCSimulation, "tap", real_tap)
+    assert main(["simulate", SMALL, *extra, "--out", str(out), "--resume"]) == 0
+    assert not runner.parts_dir(out).exists()
+    assert_same_realization(long, out)
+
+
 def test_progress_saves_are_parts_and_the_result_equals_one_run(tmp_path):
     """checkpoint_seconds=0 saves a part after every tap: each save writes only its own taps,
     and the combined file is bit for bit the uninterrupted run."""

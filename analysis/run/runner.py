@@ -175,6 +175,14 @@ class Realization:
                 self.state_before_failure = before
                 self.save_part(before)
                 raise
+            except BaseException as exc:
+                # interrupted (Ctrl-C, a scheduler's SIGTERM at its time limit): the taps done since
+                # the last progress save are kept the same way, for --resume
+                self.save_part(before)
+                if self.written:
+                    exc.add_note(f"the completed taps {self.first_tap}..{k - 1} are kept in "
+                                 f"{parts_dir(self.out)}/ (continue with --resume)")
+                raise
             self._record(k, diag, time.perf_counter() - t0)
             if bar:
                 bar.update(1)
