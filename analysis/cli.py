@@ -29,12 +29,12 @@ def _simulate(args):
         raise scenes.SceneError("--start-from (the part before) goes with --first-tap > 0, and only with it")
     sc["seed"], sc["taps"] = seed, taps
     from analysis.config.build import bed_provenance
-    sc = bed_provenance(sc)        # a bed read from a file: which file (SHA-256), tap, model, conversion
+    sc, bed = bed_provenance(sc)   # a bed read from a file: which file (SHA-256), tap, model, conversion
     _check_memory(sc, taps, args.scene)
     check_output(args.out, sc, seed, taps, resume=args.resume, scene_path=args.scene)
     _terminate_cleanly()
     with locked(args.out):
-        _run(args, sc, seed, taps)
+        _run(args, sc, seed, taps, bed)
 
 
 class Terminated(BaseException):
@@ -66,7 +66,7 @@ def _check_memory(sc, taps, what):
             f"{sc['observe']['bin_width']}); this machine has {have / 1e9:.3g} GB available")
 
 
-def _run(args, sc, seed, taps):
+def _run(args, sc, seed, taps, bed):
     from analysis.run.runner import simulate, progress_bar
     realization_path = args.realization or args.out
     total = args.realization_taps if args.realization_taps is not None else taps
@@ -80,7 +80,7 @@ def _run(args, sc, seed, taps):
         ds = simulate(sc, seed, taps, args.out, resume=args.resume, progress=progress_bar(),
                       checkpoint_seconds=args.checkpoint_seconds, first_tap=args.first_tap,
                       start_from=args.start_from, supersede=args.supersede, record_failure=args.record_failure,
-                      supersede_older=args.supersede_older)
+                      supersede_older=args.supersede_older, bed=bed)
     except BaseException as exc:
         if cat:
             cat.failed(realization_path, f"{type(exc).__name__}: {exc}", segment=args.out)

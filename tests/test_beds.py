@@ -65,6 +65,24 @@ def test_a_dem_poured_bed_tapped_by_mc_has_no_overlap_and_records_its_source(dem
         assert abs(float(ds["nu"][0]) - float(src["nu"][0])) < 1e-3     # nu of the bed barely changed
 
 
+def test_a_bed_file_is_read_hashed_and_converted_once_per_run(dem_bed, tmp_path, monkeypatch):
+    """The provenance and the simulation take the same bed: one read, one SHA-256, one push_apart."""
+    from analysis.config import build
+    calls = []
+    real = build.initial_bed
+
+    def counted(scene):
+        calls.append(scene["initial"]["path"])
+        return real(scene)
+    monkeypatch.setattr(build, "initial_bed", counted)
+    out = tmp_path / "mc.nc"
+    assert main(["simulate", str(SCENES / "mc_tiny.yaml"), "--set", f"initial.file={dem_bed}",
+                 "--set", "initial.tap=0", "--taps", "1", "--out", str(out)]) == 0
+    assert calls == [str(dem_bed)]
+    with xr.open_dataset(out) as ds:
+        assert overlap_report(ds["position"].values, 4.0, 4.0)[0] >= 1.0
+
+
 def test_an_unrecorded_tap_is_refused_naming_the_taps_that_were(dem_bed, tmp_path, capsys):
     code = main(["simulate", str(SCENES / "mc_tiny.yaml"), "--set", f"initial.file={dem_bed}",
                  "--set", "initial.tap=5", "--taps", "1", "--out", str(tmp_path / "x.nc")])

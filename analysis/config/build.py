@@ -129,18 +129,20 @@ def initial_bed(scene):
 
 
 def bed_provenance(scene):
-    """The scene with `initial.source` filled in (what initial_bed reports) when it starts
-    from a file; unchanged otherwise.  Recorded in the realization file's attributes and
-    the catalog's parameters."""
+    """(the scene with `initial.source` filled in, the bed's positions) when it starts from
+    a file (what initial_bed reports), else (scene, None).  The source is recorded in the
+    realization file's attributes and the catalog's parameters; the positions can be
+    handed to build_simulation, so that the file is read, hashed and converted once."""
     if scene["initial"]["state"] != "file":
-        return scene
-    _, source = initial_bed(scene)
-    return {**scene, "initial": {**scene["initial"], "source": source}}
+        return scene, None
+    bed, source = initial_bed(scene)
+    return {**scene, "initial": {**scene["initial"], "source": source}}, bed
 
 
-def build_simulation(scene):
-    """A simcore simulation object for a validated scene."""
-    return build_mc(scene) if scene["model"] == "mc" else build_dem(scene)
+def build_simulation(scene, bed=None):
+    """A simcore simulation object for a validated scene; `bed`: the positions initial_bed
+    gives for it (read from the scene's file when None and the scene starts from one)."""
+    return build_mc(scene, bed) if scene["model"] == "mc" else build_dem(scene, bed)
 
 
 # --- MC ------------------------------------------------------------------------
@@ -174,13 +176,13 @@ def settle_params(scene) -> mc.SettleParams:
         raise SceneError(f"settle: {exc}") from None
 
 
-def build_mc(scene) -> mc.MCSimulation:
+def build_mc(scene, bed=None) -> mc.MCSimulation:
     settle = settle_params(scene)
     tap = scene["tap"]
     ini = scene["initial"]
     positions = None
     if ini["state"] == "file":
-        positions, _ = initial_bed(scene)
+        positions = initial_bed(scene)[0] if bed is None else bed
         dmin, ymin = mc.overlap_report(np.array(positions), scene["box"]["lx"], scene["box"]["lz"])
         if dmin < 1.0 - 1e-9 or ymin < 0.5 - 1e-9:
             raise SceneError(f"initial.path: {ini['path']} has overlapping spheres (closest centres "
@@ -247,11 +249,11 @@ def dem_params(scene: dict) -> DEMParams:
         settle_initial=bool(ini["settle"]) if state == "file" else True)
 
 
-def build_dem(scene: dict) -> DEMSimulation:
+def build_dem(scene: dict, bed=None) -> DEMSimulation:
     """The DEM simulation of a validated scene.  The seed enters only through the
     random streams the runner passes to prepare() (the pour placement)."""
     params = dem_params(scene)
     positions = None
     if params.initial == "given":
-        positions, _ = initial_bed(scene)
+        positions = initial_bed(scene)[0] if bed is None else bed
     return DEMSimulation(params, positions_in_d=positions, observation=observation_params(scene))

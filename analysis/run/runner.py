@@ -52,11 +52,11 @@ def _comparable(scene):
 
 
 class Realization:
-    def __init__(self, scene, seed, taps, out, first_tap=0):
+    def __init__(self, scene, seed, taps, out, first_tap=0, bed=None):
         self.scene, self.seed, self.taps, self.out = scene, int(seed), int(taps), Path(out)
         self.first_tap = int(first_tap)
         try:
-            self.sim: Simulation = build_simulation(scene)
+            self.sim: Simulation = build_simulation(scene, bed)
         except (ValueError, OverflowError) as exc:      # simcore's records refuse what they cannot run
             if isinstance(exc, SceneError):
                 raise
@@ -277,7 +277,7 @@ def earlier_part(path, scene, seed, first_tap, taps):
 
 
 def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_seconds=300.0,
-             first_tap=0, start_from=None, supersede=(), record_failure=False, supersede_older=False):
+             first_tap=0, start_from=None, supersede=(), record_failure=False, supersede_older=False, bed=None):
     """Run (or continue) one realization's taps first_tap..taps and write them to `out`.
 
     resume: continue from `out` and from the parts of an unfinished run in `out`.parts/
@@ -287,9 +287,10 @@ def simulate(scene, seed, taps, out, resume=False, progress=None, checkpoint_sec
     match, removed once `out` is written; supersede_older: also the older segment files
     beside `out` (`older_segments`).  record_failure: a failed run writes `out`
     with status "failed" and its reason (and the completed taps) instead of raising.
-    Returns the written dataset."""
+    bed: the positions of the scene's bed file (analysis.config.build.bed_provenance), so
+    that it is not read again.  Returns the written dataset."""
     out = Path(out)
-    r = Realization(scene, seed, taps, out, first_tap)
+    r = Realization(scene, seed, taps, out, first_tap, bed)
     pdir = parts_dir(out)
     saved = sorted(pdir.glob("taps~*.nc")) if pdir.is_dir() else []
     if saved and not resume:
