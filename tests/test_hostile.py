@@ -69,6 +69,15 @@ def test_an_empty_list_a_nan_range_and_repeated_values_are_refused(tmp_path):
             "tap.gamma", "at most")
 
 
+def test_a_huge_seed_count_and_seeds_no_ensemble_file_holds_exactly_are_refused_at_once(tmp_path):
+    # refused before a list of 10^12 seeds is built (8 TB: a MemoryError before)
+    refused(write_config(tmp_path, sweep_of(seeds=10**12), "a.yaml"), "sweeps.s.seeds", "at most 100000")
+    refused(write_config(tmp_path, sweep_of(seeds=[1, 2**53 + 1]), "b.yaml"), "sweeps.s.seeds", str(2**53 + 1),
+            "2^53")
+    _, sweeps = load_config(write_config(tmp_path, sweep_of(seeds=[2**53]), "c.yaml"))     # the largest exact one
+    assert list(sweeps["s"].table["seed"]) == [2**53]
+
+
 def test_a_swept_infinite_beta_is_meaningful_and_renders_as_a_safe_path_part(tmp_path):
     _, sweeps = load_config(write_config(tmp_path, sweep_of(sweep={"settle.beta": [float("inf"), 10.0]})))
     assert sorted(sweeps["s"].scenes) == ["beta~10.0/seed~0", "beta~inf/seed~0"]
@@ -125,13 +134,13 @@ def alias_bomb(levels=9):
 
 
 def test_an_alias_bomb_is_refused_at_once(tmp_path):
-    import time
+    # refused from the node graph, before anything is constructed: expanded, these 9 levels
+    # would be 9^9 strings (tens of GB), so without the bound this test cannot pass
     path = tmp_path / "bomb.yaml"
     path.write_text(alias_bomb())
-    t0 = time.perf_counter()
     with pytest.raises(SceneError, match="aliases") as info:
         load(path)
-    assert time.perf_counter() - t0 < 2.0 and len(str(info.value)) < 500
+    assert len(str(info.value)) < 500
     with pytest.raises(SceneError):
         load_config(path)
 

@@ -18,6 +18,7 @@ import pandas as pd
 import yaml
 
 from analysis.config.scene import ALLOWED_NON_FINITE, SceneError, load, read_yaml, read_yaml_file
+from analysis.store.cf import EXACT_FLOAT
 
 # keys that describe the same thing in different ways: setting one removes the others
 # from the scene (Gamma, a/d or epsilon for a drive; gamma, lam or match_gamma for a tap)
@@ -301,6 +302,7 @@ def load_sweeps(config: dict, seconds_per_tap=None, realization_path=None):
         if adaptive:
             _check_adaptive(name, spec, adaptive)
             seeds = adaptive["max"]           # every seed a point may come to run
+        _check_seeds(name, seeds)
         seeds = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
         total = math.prod(len(v) for v in swept.values()) * len(seeds)
         if total > MAX_REALIZATIONS:
@@ -375,6 +377,19 @@ def point_name(pattern):
     `all` when nothing is swept)."""
     head = pattern.rsplit("/", 1)[0] if "/" in pattern else ""
     return head or "all"
+
+
+def _check_seeds(name, seeds):
+    """Refuse, before anything is expanded, a seed count no sweep can hold and seeds the
+    ensemble files cannot hold exactly (they store seeds as int32 or exact float64:
+    analysis.store.cf)."""
+    if isinstance(seeds, int) and seeds > MAX_REALIZATIONS:
+        raise SceneError(f"sweeps.{name}.seeds: {seeds} seeds, at most {MAX_REALIZATIONS} per sweep")
+    if not isinstance(seeds, int):
+        big = [s for s in seeds if s > EXACT_FLOAT]
+        if big:
+            raise SceneError(f"sweeps.{name}.seeds: {big[0]} is above 2^53 = {EXACT_FLOAT}, the largest seed "
+                             "an ensemble file holds exactly")
 
 
 def _check_adaptive(name, spec, a):
