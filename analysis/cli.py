@@ -347,7 +347,7 @@ def main(argv=None):
         if isinstance(exc, (RunFailed, OutputBusy)):
             _say("run failed", exc)
         elif isinstance(exc, MemoryError):
-            _say("run failed", f"out of memory ({exc or 'MemoryError'}): reduce n_particles, the box or the taps")
+            _say("run failed", f"out of memory ({str(exc) or 'MemoryError'}): reduce n_particles, the box or the taps")
         elif isinstance(exc, OSError):
             name = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
             _say("run failed", f"{name}{exc.strerror or exc}")

@@ -78,6 +78,17 @@ def test_a_huge_seed_count_and_seeds_no_ensemble_file_holds_exactly_are_refused_
     assert list(sweeps["s"].table["seed"]) == [2**53]
 
 
+def test_running_out_of_memory_is_one_line_that_names_it(capsys, monkeypatch):
+    from analysis import cli as taprelax
+
+    def no_memory(args):
+        raise MemoryError()                 # numpy and list() raise it without a message
+    monkeypatch.setattr(taprelax, "_plan", no_memory)
+    assert taprelax.main(["plan", "config/config.yaml"]) != 0
+    err = capsys.readouterr().err
+    assert err == "taprelax: run failed: out of memory (MemoryError): reduce n_particles, the box or the taps\n"
+
+
 def test_a_swept_infinite_beta_is_meaningful_and_renders_as_a_safe_path_part(tmp_path):
     _, sweeps = load_config(write_config(tmp_path, sweep_of(sweep={"settle.beta": [float("inf"), 10.0]})))
     assert sorted(sweeps["s"].scenes) == ["beta~10.0/seed~0", "beta~inf/seed~0"]
