@@ -25,6 +25,9 @@ def _simulate(args):
         raise scenes.SceneError(f"--taps must be at most {TAPS_MAX}, got {taps}")
     if not 0 <= args.first_tap <= taps:
         raise scenes.SceneError(f"--first-tap must be between 0 and --taps ({taps}), got {args.first_tap}")
+    if not args.checkpoint_seconds >= 0:       # NaN too: it would never save progress
+        raise scenes.SceneError(f"--checkpoint-seconds must be >= 0 (inf: no progress saves), "
+                                f"got {args.checkpoint_seconds}")
     if (args.first_tap > 0) != (args.start_from is not None):
         raise scenes.SceneError("--start-from (the part before) goes with --first-tap > 0, and only with it")
     sc["seed"], sc["taps"] = seed, taps
@@ -260,9 +263,9 @@ def main(argv=None):
     p.add_argument("--taps", type=int, help="number of taps (default: the scene's)")
     p.add_argument("--out", required=True, help="realization file to write (.nc)")
     p.add_argument("--resume", action="store_true",
-                   help="continue the realization in --out (or its .partial.nc) to --taps")
+                   help="continue the realization in --out (and its saved progress in OUT.parts/) to --taps")
     p.add_argument("--checkpoint-seconds", type=float, default=300.0,
-                   help="save progress to OUT.partial.nc this often (default 300 s)")
+                   help="save progress as a part in OUT.parts/ this often (default 300 s; inf: never)")
     p.add_argument("--first-tap", type=int, default=0,
                    help="write only taps FIRST..TAPS (a segment of a chained realization; needs --start-from)")
     p.add_argument("--start-from", metavar="PART", help="the part (segment file) ending at tap FIRST-1 whose state this continues")

@@ -291,6 +291,8 @@ def test_malformed_input_gives_one_line_and_exit_2_naming_it(capsys, tmp_path, s
         (["simulate", scene, "--set", "tap.gamma=1e20", "--out", out], "tap.gamma"),
         (["simulate", scene, "--seed", str(10**23), "--out", out], "--seed"),
         (["simulate", scene, "--seed", "1e23", "--out", out], "--seed"),
+        (["simulate", scene, "--checkpoint-seconds", "nan", "--out", out], "--checkpoint-seconds"),
+        (["simulate", scene, "--checkpoint-seconds", "-1", "--out", out], "--checkpoint-seconds"),
         (["simulate", scene, "--out", ""], "--out"),
         (["simulate", scene, "--out", tmp_path], "--out"),
         (["simulate", scene, "--out", scene], "scene file"),
