@@ -293,7 +293,8 @@ def main(argv=None):
     p.add_argument("--db", default="results/catalog.sqlite")
     p.add_argument("--model", choices=["mc", "dem"])
     p.add_argument("--sweep")
-    p.add_argument("--status", help="complete, running, partial (between segments), failed, missing, modified")
+    p.add_argument("--status", choices=["complete", "running", "partial", "failed", "missing", "modified"],
+                   help="complete, running, partial (between segments), failed, missing, modified")
     p.add_argument("--in-progress", action="store_true",
                    help="only realizations not finished yet (running or between segments), with taps_done / taps_requested")
     p.add_argument("--where", action="append", default=[], metavar="KEY=VALUE",

@@ -301,6 +301,7 @@ def test_malformed_input_gives_one_line_and_exit_2_naming_it(capsys, tmp_path, s
         (["catalog", "--db", tmp_path / "none.sqlite"], "none.sqlite"),
         (["catalog", "--db", scene], "scene.yaml"),
         (["catalog", "--db", tmp_path], "directory"),
+        (["catalog", "--db", tmp_path / "none.sqlite", "--status", "done"], "--status"),   # not "(no rows)"
         (["pull", "--db", tmp_path / "none.sqlite", "--sweep", "a", "--out", tmp_path / "p.nc"], "none.sqlite"),
     ]
     before = snapshot(tmp_path)
