@@ -179,7 +179,11 @@ def _pull(args):
     from analysis.store.files import write_atomic
     from analysis.store.realization import encoding
     _plain_output(args.out, (args.db,))
-    ds = pull(Catalog(args.db, create=False), args.sweep, _where(args.where))
+    cat = Catalog(args.db, create=False)
+    if cat.holds_run_file(args.out):
+        raise scenes.SceneError(f"--out {args.out}: is a realization or segment file the catalog records; "
+                                "choose another output")
+    ds = pull(cat, args.sweep, _where(args.where))
     write_atomic(ds, args.out, encoding=encoding(ds))
     dims = ", ".join(f"{k}={v}" for k, v in ds.sizes.items())
     print(f"{args.out}: {dims}")

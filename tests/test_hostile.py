@@ -395,6 +395,27 @@ def test_pull_names_a_realization_file_that_is_gone(capsys, tmp_path, realizatio
     assert rc == 2 and "gone" in err and "--sync" in err
 
 
+def test_pull_never_writes_over_a_realization_the_catalog_records(capsys, tmp_path, realization_file):
+    import shutil
+    from analysis.store.catalog import Catalog, sha256
+    from analysis.config.scene import load as load_scene
+    f = tmp_path / "r.nc"
+    shutil.copyfile(realization_file, f)
+    cat = Catalog(tmp_path / "catalog.sqlite")
+    cat.start(f, load_scene(MC_TINY), 0, 0, sweep="s", swept=["tap.gamma"])
+    cat.complete(f)
+    digest = sha256(f)
+    (tmp_path / "sub").mkdir()
+    for out in (f, tmp_path / "sub" / ".." / "r.nc"):
+        rc, err = cli(capsys, "pull", "--db", tmp_path / "catalog.sqlite", "--sweep", "s", "--out", out)
+        assert rc == 2 and "realization or segment file the catalog records" in err, err
+    assert sha256(f) == digest
+    rc, _ = cli(capsys, "pull", "--db", tmp_path / "catalog.sqlite", "--sweep", "s", "--out", tmp_path / "p.nc")
+    assert rc == 0
+    rc, _ = cli(capsys, "pull", "--db", tmp_path / "catalog.sqlite", "--sweep", "s", "--out", tmp_path / "p.nc")
+    assert rc == 0                              # an export of its own is made again
+
+
 def test_a_scene_the_machine_cannot_hold_is_refused_before_allocating(capsys, tmp_path, scene, monkeypatch):
     import psutil
     from collections import namedtuple

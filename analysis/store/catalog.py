@@ -210,6 +210,19 @@ class Catalog:
             db.executescript(SCHEMA)      # a catalog made before the files table existed
             db.executemany("INSERT OR REPLACE INTO files VALUES (?, ?, ?, ?, ?)", rows)
 
+    def holds_run_file(self, path):
+        """Whether `path` is a realization or a segment this catalog records: what runs wrote,
+        which no export may overwrite (derived datasets can be made again)."""
+        key = self._key(path)
+        with closing(self._connect()) as db:
+            for table in ("realizations", "files"):
+                try:
+                    if db.execute(f"SELECT 1 FROM {table} WHERE path=?", (key,)).fetchone():
+                        return True
+                except sqlite3.OperationalError:    # a catalog made before the files table existed
+                    pass
+        return False
+
     def damaged(self, paths, readable=None):
         """{path: why} for the existing files among `paths` that differ from what was recorded
         when they were written (SHA-256; hashed only when the size or modification time
