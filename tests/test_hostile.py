@@ -350,7 +350,24 @@ def test_an_existing_realization_of_another_scene_is_not_overwritten(capsys, tmp
     before = snapshot(tmp_path)
     rc, err = cli(capsys, "simulate", MC_TINY, "--set", "tap.gamma=0.3", "--taps", "0", "--out", out)
     assert rc == 2 and "different scene" in err
+    rc, err = cli(capsys, "simulate", MC_TINY, "--seed", "1", "--taps", "0", "--out", out)    # another seed's file
+    assert rc == 2 and "realization of seed 0, this run is seed 1" in err, err
+    other = tmp_path / "other.nc"
+    assert cli(capsys, "simulate", MC_TINY, "--set", "tap.gamma=0.3", "--taps", "0", "--out", other)[0] == 0
+    before = snapshot(tmp_path)
+    rc, err = cli(capsys, "combine", "--out", out, other)            # combine checks the same
+    assert rc == 2 and "different scene" in err, err
     assert snapshot(tmp_path) == before
+
+
+def test_a_rerun_with_fewer_taps_does_not_throw_away_the_taps_a_file_holds(capsys, tmp_path, scene):
+    out = tmp_path / "r.nc"
+    assert cli(capsys, "simulate", scene, "--taps", "2", "--out", out)[0] == 0
+    before = snapshot(tmp_path)
+    rc, err = cli(capsys, "simulate", scene, "--taps", "1", "--out", out)
+    assert rc == 2 and "holds taps up to 2, more than this run's 1" in err, err
+    assert snapshot(tmp_path) == before
+    assert cli(capsys, "simulate", scene, "--taps", "2", "--out", out)[0] == 0     # the same run again: rewritten
 
 
 def test_the_catalog_names_an_unknown_key_and_odd_where(capsys, tmp_path, realization_file):

@@ -396,7 +396,7 @@ def check_output(out, scene, seed, taps, resume=False, scene_path=None):
             raise SceneError(f"--out {out}: exists and is not a regular file (a device, pipe or socket); "
                              "refusing to replace it")
         if not resume:
-            problem = _not_of_scene(out, scene)
+            problem = _not_of_scene(out, scene, seed, taps)
             if problem:
                 raise SceneError(f"--out {out}: exists and {problem}; refusing to overwrite it "
                                  "(move it away or choose another --out)")
@@ -410,8 +410,10 @@ def check_output(out, scene, seed, taps, resume=False, scene_path=None):
     _probe_write(out, scene, seed, taps)
 
 
-def _not_of_scene(out, scene):
-    """Why the existing file `out` is not a realization of `scene` (any seed and taps), or None."""
+def _not_of_scene(out, scene, seed, taps):
+    """Why a run of `scene` (seed, up to tap `taps`) may not overwrite the existing file `out`,
+    or None: it is not a realization of that scene, it is another seed's, or it holds more
+    taps than the run will write (a rerun with fewer taps would throw them away)."""
     try:
         ds = realization.open_realization(out)
     except RealizationFormatError as exc:
@@ -425,6 +427,10 @@ def _not_of_scene(out, scene):
         return "is not a taprelax realization (its scene attribute is not YAML)"
     if not isinstance(old, dict) or _comparable(old) != _comparable(scene):
         return "is a realization of a different scene"
+    if int(ds.attrs["seed"]) != int(seed):
+        return f"is the realization of seed {int(ds.attrs['seed'])}, this run is seed {seed}"
+    if int(ds.attrs["taps_done"]) > taps:
+        return f"holds taps up to {int(ds.attrs['taps_done'])}, more than this run's {taps}"
     return None
 
 
@@ -472,6 +478,13 @@ def combine_files(paths, out):
         if parts[-1].attrs.get("status") == "failed":
             break
     ds = realization.combine(parts)
+    if Path(out).is_file():
+        import yaml
+        problem = _not_of_scene(out, yaml.safe_load(ds.attrs["scene"]), int(ds.attrs["seed"]),
+                                int(ds.attrs["taps_done"]))
+        if problem:
+            raise SceneError(f"--out {out}: exists and {problem}; refusing to overwrite it "
+                             "(move it away or choose another --out)")
     realization.write_realization(ds, out)
     return ds
 
