@@ -21,7 +21,7 @@ from pathlib import Path
 
 def field(doc, dotted):
     for key in dotted.split("."):
-        doc = doc[key]
+        doc = doc[int(key)] if isinstance(doc, list) else doc[key]     # cases.0.floor_at_rest.median
     return doc
 
 

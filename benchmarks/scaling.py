@@ -9,9 +9,15 @@ m x m lateral copies of it (m = 1, 2, 4, 8 by default) give N = 864, 3456,
   (delta adapted every 10^4 N / 3456 steps), so every size sees the same
   sequence of step sizes.  Rate: trial moves per second.
 - DEM: the same bed, in metres (d = 0.02 m, the reference material of
-  benchmarks/dem_throughput.py, mu = 0.1, K1 = 10^5 N/m), given as the initial
-  state of a `DEMSimulation` with the floor at rest; `--dem-steps` steps are
-  timed after a short warm-up.  Rate: particle-steps per second.
+  benchmarks/dem_throughput.py, mu = 0.1, K1 = 10^5 N/m), first brought to rest by
+  the DEM itself on the 864-sphere floor (a hard-sphere bed sinks into its
+  contacts under gravity: timed as it is, every size would be timed in that
+  transient), then tiled and given as the initial state of a `DEMSimulation`
+  with the floor at rest; `--dem-steps` steps are timed after `--dem-warm-up`
+  steps (the tangential forces the tiles start without build up).  The tiles'
+  copies of one sphere move alike, so every size does the same work per sphere.
+  Numbered as tiled (random within each tile) or, with `--dem-cell-order`,
+  cell by cell as a DEM pour numbers its bed.  Rate: particle-steps per second.
 
 Sizes are visited round-robin `--repeats` times (noise on a shared machine is then
 spread over all sizes); medians, ranges and max/min of the medians are printed
@@ -32,6 +38,7 @@ import numpy as np
 sys.path.append(str(Path(__file__).resolve().parent))      # mc_throughput's helpers; PYTHONPATH still wins
 
 from mc_throughput import machine  # noqa: E402
+from simcore.cells import cell_order  # noqa: E402
 from simcore.mc import SettleParams, settle, tap_lift  # noqa: E402
 from simcore.observables import ObservationParams  # noqa: E402
 from simcore.packings import random_placement  # noqa: E402
@@ -68,17 +75,28 @@ def mc_rate(bed, length, steps_per_sphere, seed):
     return res.steps / (time.perf_counter() - t)
 
 
-def dem_simulation(bed, length):
+def dem_simulation(bed, length, settle=False, warm_up=200):
     from simcore.dem import DEMParams, DEMSimulation, Drive, Integrator, Material
     params = DEMParams(n=bed.shape[0], lx=length, lz=length,
                        material=Material(diameter=0.02, density=1200.0, restitution=0.9, friction=0.1,
                                          k1=1.0e5, k0_over_k1=0.8),
                        integrator=Integrator(steps_per_collision=25.0), drive=Drive(amplitude=0.0),
-                       initial="given", settle_initial=False)
+                       initial="given", settle_initial=settle)
     sim = DEMSimulation(params, positions_in_d=bed)
     sim.prepare(stage_rng(0, 0))
-    sim.advance(0, 20, "warm-up")
+    if warm_up:
+        sim.advance(0, warm_up, "warm-up")
     return sim
+
+
+def dem_base_bed(base, path=None):
+    """The 864-sphere bed brought to rest by the DEM (positions in d; cached beside --bed)."""
+    if path and os.path.exists(path):
+        return np.load(path)
+    pos = dem_simulation(base, BASE_L, settle=True, warm_up=0).positions_in_d()
+    if path:
+        np.save(path, pos)
+    return pos
 
 
 def dem_rate(sim, state, steps):
@@ -99,14 +117,20 @@ def main(argv=None):
     ap.add_argument("--models", nargs="*", default=["mc", "dem"])
     ap.add_argument("--mc-steps-per-sphere", type=int, default=3000)
     ap.add_argument("--dem-steps", type=int, default=300)
+    ap.add_argument("--dem-warm-up", type=int, default=200, help="steps run before the timed state is taken")
+    ap.add_argument("--dem-cell-order", action="store_true", help="number the DEM tiles cell by cell")
     ap.add_argument("--bed", default=None, help=".npy file caching the settled 864-sphere bed")
     args = ap.parse_args(argv)
     base = base_bed(args.bed)
     beds = {m: tile(base, m, BASE_L) for m in args.tiles}
     dem = {}
     if "dem" in args.models:
-        for m, bed in beds.items():
-            sim = dem_simulation(bed, BASE_L * m)
+        dem_base = dem_base_bed(base, args.bed and f"{os.path.splitext(args.bed)[0]}_dem_settled.npy")
+        for m in args.tiles:
+            bed = tile(dem_base, m, BASE_L)
+            if args.dem_cell_order:
+                bed = bed[cell_order(bed, BASE_L * m, BASE_L * m)]
+            sim = dem_simulation(bed, BASE_L * m, warm_up=args.dem_warm_up)
             dem[m] = (sim, sim.checkpoint())
     if "mc" in args.models:   # compile outside the timings
         mc_rate(beds[args.tiles[0]], BASE_L * args.tiles[0], 5, 99)
@@ -119,7 +143,9 @@ def main(argv=None):
                 rates["dem"][m].append(dem_rate(*dem[m], args.dem_steps))
             print(f"repeat {r} tiles {m} done", file=sys.stderr, flush=True)
     out = {"benchmark": "scaling", "base_bed": f"{BASE_N} spheres, {BASE_L:g} d x {BASE_L:g} d, MC-settled, seed 0",
-           "mc_steps_per_sphere": args.mc_steps_per_sphere, "dem_steps": args.dem_steps, "models": {},
+           "mc_steps_per_sphere": args.mc_steps_per_sphere, "dem_steps": args.dem_steps,
+           "dem_warm_up": args.dem_warm_up, "dem_numbering": "cell order" if args.dem_cell_order else "as tiled",
+           "dem_bed": "the MC bed brought to rest by the DEM, then tiled", "models": {},
            "machine": machine()}
     units = {"mc": "trial moves per second", "dem": "particle-steps per second (mu = 0.1, floor at rest)"}
     for model in args.models:
