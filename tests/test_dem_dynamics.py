@@ -174,6 +174,54 @@ def test_resume_from_a_checkpoint_repeats_the_run_bit_for_bit():
     assert np.array_equal(a.pos, b.pos) and np.array_equal(a.th, b.th)
 
 
+def test_renumbering_the_spheres_keeps_every_contact_and_the_motion():
+    """A tapped bed come to rest (touching pairs carrying tangential forces) renumbered at random:
+    every pair keeps its overlap history and its tangential force, reversed where the pair
+    changed rows, so the next 300 steps follow the run that was not renumbered to
+    rounding (only the order of the sums changed); positions are handed out by label.
+    A pair's force kept unreversed would be wrong by 2|T| (measured: 1e-7 d apart after them)."""
+    drive = Drive(frequency=15.0, amplitude=0.1 * 0.02, relax_time=0.3)     # Gamma = 1.8
+    p = DEMParams(n=48, lx=4.0, lz=4.0, material=Material(friction=0.3), initial="crystal", drive=drive)
+    a = DEMSimulation(p)
+    a.prepare(stage_rng(0, 0))
+    a.tap(1)
+    b = DEMSimulation(p)
+    b.restore(a.checkpoint())
+    _, loaded, _, floor = a.census()
+    assert loaded > 150 and floor > 0.9 * 48 * a.mass * 9.81         # at rest, loaded
+    assert (np.abs(a.th[..., :3]).sum(-1) > 0).sum() > 150        # the pairs carry tangential forces
+    b.renumber(np.random.default_rng(1).permutation(48))
+    assert not np.array_equal(a.label, b.label) and np.array_equal(np.sort(b.label), np.arange(48))
+    assert np.allclose(b.positions_in_d(), a.positions_in_d(), rtol=0, atol=1e-12)
+    for x, y in zip(a.census(), b.census()):                      # energy, loaded, sliding, floor force
+        assert x == pytest.approx(y, rel=1e-12)
+    for s in (a, b):
+        s._set_drive(0.0, 0.0, 0.0)
+        s.advance(0, 300)
+    assert np.abs(b.positions_in_d() - a.positions_in_d()).max() < 1e-10
+    c = DEMSimulation(p)                                           # and the numbering survives a checkpoint
+    c.restore(b.checkpoint())
+    assert np.array_equal(c.label, b.label) and np.array_equal(c.positions_in_d(), b.positions_in_d())
+
+
+def test_a_tap_numbers_a_given_bed_by_cell_and_every_sphere_keeps_its_label():
+    """A crystal given in shuffled order: the first tap numbers it cell by cell; a tap too
+    weak to move anything (Gamma = 0.1) leaves each labelled sphere where it was given."""
+    bed = fcc_crystal(4, 4, 3)[np.random.default_rng(2).permutation(48)]
+    a = Drive.amplitude_from_gamma(0.1, 7.5, 9.81)
+    p = DEMParams(n=48, lx=4.0, lz=4.0, material=Material(friction=0.1), initial="given",
+                  drive=Drive(frequency=7.5, amplitude=a, relax_time=0.1))
+    s = DEMSimulation(p, positions_in_d=bed)
+    s.prepare(stage_rng(0, 0))
+    before = s.positions_in_d()
+    s.tap(1)
+    assert not np.array_equal(s.label, np.arange(48))
+    cells = s.pos[:, 1] // s.material.diameter                     # slots now run layer by layer
+    assert np.all(np.diff(cells) >= 0)
+    assert np.abs(s.positions_in_d() - before).max() < 1e-4        # in d: each label where it was
+    assert np.abs(before - bed).max() < 0.01                       # the settle moved them by under 1 % of d
+
+
 def test_a_run_does_not_depend_on_how_it_is_split_into_kernel_calls():
     """The frictional kernel works from a contact list that it builds in every call and
     again as the spheres move; the result may not depend on the call boundaries."""

@@ -7,6 +7,10 @@ entries in use, amax (N, CAP) alpha_max and th (N, CAP, TH) tangential history
 of the pair (i, nb[i, k]).  Because the list is a half list ordered by index,
 the pair (i, j), i < j, lives in row i before and after every rebuild, so
 carrying history across a rebuild is a search within one short row.
+
+`renumber` permutes the spheres (so that memory order follows space again after
+the bed has rearranged, simcore.dem.simulation): each listed pair moves to the row
+of its lower new number, with its history, and then the list is rebuilt.
 """
 import numpy as np
 from numba import njit
@@ -171,4 +175,36 @@ def rebuild(pos, ref, lx, lz, rc, nb, nbn, amax, th, frictional):
         ref[i, 0] = pos[i, 0]
         ref[i, 1] = pos[i, 1]
         ref[i, 2] = pos[i, 2]
+    return -1
+
+
+@njit(cache=True, error_model="numpy")
+def renumbered_lists(new_of_old, nb, nbn, amax, th, frictional, nb2, nbn2, amax2, th2):
+    """The half lists (nb2, nbn2, amax2, th2) of the same pairs after sphere i is renumbered
+    new_of_old[i]: the pair (i, j) lives in the row of the lower of its new numbers.  Its
+    tangential history is that of the force on the row's sphere, so where the order of the
+    pair flips, T becomes -T (the force on the other sphere); |T|, r* and the branch are
+    measured along T and do not change (the slip along T is the same seen from either
+    sphere).  Returns -1, or a new row that has no room (nothing usable is then written)."""
+    n = nb.shape[0]
+    cap = nb.shape[1]
+    for i in range(n):
+        nbn2[i] = 0
+    for i in range(n):
+        a = new_of_old[i]
+        for k in range(nbn[i]):
+            b = new_of_old[nb[i, k]]
+            row = a if a < b else b
+            q = nbn2[row]
+            if q == cap:
+                return row
+            nb2[row, q] = b if a < b else a
+            amax2[row, q] = amax[i, k]
+            if frictional:
+                sign = 1.0 if a < b else -1.0
+                for c in range(3):
+                    th2[row, q, c] = sign * th[i, k, c]
+                for c in range(3, TH):
+                    th2[row, q, c] = th[i, k, c]
+            nbn2[row] = q + 1
     return -1

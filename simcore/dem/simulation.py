@@ -13,6 +13,14 @@ Decisions (end of an early relaxation, end of the pour) are taken only at
 multiples of check_interval steps from the start of the stage, so a run does
 not depend on how often it is observed, and a run resumed from a checkpoint
 repeats an uninterrupted one bit for bit.
+
+Memory order follows space: a pour is numbered cell by cell before it starts,
+and every tap begins by numbering the spheres cell by cell again (`renumber`), so
+that the force loop finds a sphere's partners near it in memory however the bed
+has rearranged and whatever order a bed given from a file came in (at 55 296
+spheres a bed numbered at random ran 1.3x slower, docs/MODELS.md).  `label[s]` is
+the sphere held in slot s; positions are handed out by label, so a sphere keeps
+its number in every output.
 """
 import math
 
@@ -92,6 +100,7 @@ class DEMSimulation:
             if given.shape != (n, 3):
                 raise ValueError(f"given positions have shape {given.shape}, expected ({n}, 3)")
             self._given = given
+        self.label = np.arange(n, dtype=np.int32)     # the sphere in each slot (see `renumber`)
         self.pos = np.zeros((n, 3))
         self.vel = np.zeros((n, 3))
         self.frc = np.zeros((n, 3))
@@ -174,6 +183,7 @@ class DEMSimulation:
 
     def _start_state(self, pos_m):
         """Take positions (m), zero velocities and history, build lists, evaluate forces."""
+        self.label[:] = np.arange(self.n, dtype=np.int32)
         self.pos[:] = pos_m
         self.vel[:] = 0.0
         self.amax[:] = 0.0
@@ -185,6 +195,35 @@ class DEMSimulation:
             self.fth[:] = 0.0
         self._rebuild()
         self._initial_forces(0.0)
+
+    def renumber(self, order=None):
+        """Number the spheres cell by cell (simcore.cells.cell_order) at their present places,
+        or slot s <- slot order[s]: every per-sphere array is permuted, every listed pair
+        with its history moves to the row of its lower new number
+        (simcore.dem.neighbours.renumbered_lists), then the neighbour list is rebuilt.  The
+        state is the same state; only the order of the sums in the force loop changes."""
+        if order is None:
+            order = cell_order(self.pos / self.material.diameter, self.params.lx, self.params.lz)
+        if np.array_equal(order, np.arange(self.n)):
+            return
+        new_of_old = np.empty(self.n, dtype=np.int32)
+        new_of_old[order] = np.arange(self.n, dtype=np.int32)
+        per_sphere = ("label", "pos", "vel", "frc", "ref", "famax") + (("omg", "trq", "fth") if self.frictional else ())
+        for name in per_sphere:
+            arr = getattr(self, name)
+            arr[...] = arr[order]
+        nb, nbn, amax = np.zeros_like(self.nb), np.zeros_like(self.nbn), np.zeros_like(self.amax)
+        th_old = self.th if self.frictional else np.zeros((1, 1, K.TH))
+        th = np.zeros_like(self.th) if self.frictional else th_old
+        bad = neighbours.renumbered_lists(new_of_old, self.nb, self.nbn, self.amax, th_old, self.frictional,
+                                          nb, nbn, amax, th)
+        if bad >= 0:
+            raise DEMInstability(f"neighbour row of particle {self.label[bad]} overflowed ({NEIGHBOUR_CAPACITY} "
+                                 f"partners within {1 + self.params.integrator.skin:g} d)")
+        self.nb[...], self.nbn[...], self.amax[...] = nb, nbn, amax
+        if self.frictional:
+            self.th[...] = th
+        self._rebuild()
 
     def _rebuild(self):
         th = self.th if self.frictional else np.zeros((1, 1, K.TH))
@@ -413,6 +452,7 @@ class DEMSimulation:
         """Tap k: the floor motion of the drive, then the relaxation.  Deterministic (rng unused)."""
         if self.taps_done < 0:
             raise RuntimeError("prepare() or restore() first")
+        self.renumber()
         dr = self.params.drive
         omega = dr.omega
         t_motion = dr.motion_time
@@ -437,8 +477,10 @@ class DEMSimulation:
         return diag
 
     def positions_in_d(self):
+        """Centres in d, laterally wrapped, row k the sphere labelled k."""
         d = self.material.diameter
-        out = self.pos / d
+        out = np.empty_like(self.pos)
+        out[self.label] = self.pos / d
         out[:, 0] %= self.params.lx
         out[:, 2] %= self.params.lz
         out[:, 0][out[:, 0] >= self.params.lx] = 0.0
@@ -457,6 +499,7 @@ class DEMSimulation:
     def checkpoint(self):
         names = self._STATE + (self._FRICTION_STATE if self.frictional else ())
         out = {f"dem_{k}": getattr(self, k).copy() for k in names}
+        out["dem_label"] = self.label.copy()
         out["dem_sim_time"] = np.array(self.sim_time)
         out["dem_taps_done"] = np.array(self.taps_done)
         out["dem_dt"] = np.array(self.dt)
@@ -477,6 +520,11 @@ class DEMSimulation:
             if arr.shape != cur.shape:
                 raise ValueError(f"checkpoint {key} has shape {arr.shape}, expected {cur.shape}")
             cur[...] = arr
+        # the numbering of the slots; files written before renumbering kept the labels' order
+        label = np.asarray(ckpt["dem_label"]) if "dem_label" in ckpt else np.arange(self.n)
+        if label.shape != (self.n,) or not np.array_equal(np.sort(label), np.arange(self.n)):
+            raise ValueError(f"checkpoint dem_label is not a numbering of the {self.n} spheres")
+        self.label[:] = label
         self.sim_time = float(ckpt["dem_sim_time"])
         self.taps_done = int(ckpt["dem_taps_done"])
         if self.params.drive.epsilon is not None:
