@@ -8,9 +8,10 @@ of the pair (i, nb[i, k]).  Because the list is a half list ordered by index,
 the pair (i, j), i < j, lives in row i before and after every rebuild, so
 carrying history across a rebuild is a search within one short row.
 
-`renumber` permutes the spheres (so that memory order follows space again after
-the bed has rearranged, simcore.dem.simulation): each listed pair moves to the row
-of its lower new number, with its history, and then the list is rebuilt.
+When the spheres are numbered anew (`DEMSimulation.renumber`, so that memory order
+follows space again after the bed has rearranged), `renumbered_lists` moves each
+listed pair, with its history, to the row of its lower new number; the list is then
+rebuilt as usual.
 """
 import numpy as np
 from numba import njit
