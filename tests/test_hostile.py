@@ -398,29 +398,28 @@ def test_the_catalog_names_an_unknown_key_and_odd_where(capsys, tmp_path, realiz
     assert snapshot(tmp_path) == before
 
 
-def test_pull_names_a_realization_file_that_is_gone(capsys, tmp_path, realization_file):
+def catalogued_copy(tmp_path, realization_file, name):
+    """A copy of the realization as `name`, recorded complete in tmp_path/catalog.sqlite (sweep s)."""
     import shutil
     from analysis.store.catalog import Catalog
     from analysis.config.scene import load as load_scene
-    f = tmp_path / "gone.nc"
+    f = tmp_path / name
     shutil.copyfile(realization_file, f)
     cat = Catalog(tmp_path / "catalog.sqlite")
     cat.start(f, load_scene(MC_TINY), 0, 0, sweep="s", swept=["tap.gamma"])
     cat.complete(f)
-    f.unlink()
+    return f
+
+
+def test_pull_names_a_realization_file_that_is_gone(capsys, tmp_path, realization_file):
+    catalogued_copy(tmp_path, realization_file, "gone.nc").unlink()
     rc, err = cli(capsys, "pull", "--db", tmp_path / "catalog.sqlite", "--sweep", "s", "--out", tmp_path / "p.nc")
     assert rc == 2 and "gone" in err and "--sync" in err
 
 
 def test_pull_never_writes_over_a_realization_the_catalog_records(capsys, tmp_path, realization_file):
-    import shutil
-    from analysis.store.catalog import Catalog, sha256
-    from analysis.config.scene import load as load_scene
-    f = tmp_path / "r.nc"
-    shutil.copyfile(realization_file, f)
-    cat = Catalog(tmp_path / "catalog.sqlite")
-    cat.start(f, load_scene(MC_TINY), 0, 0, sweep="s", swept=["tap.gamma"])
-    cat.complete(f)
+    from analysis.store.catalog import sha256
+    f = catalogued_copy(tmp_path, realization_file, "r.nc")
     digest = sha256(f)
     (tmp_path / "sub").mkdir()
     for out in (f, tmp_path / "sub" / ".." / "r.nc"):

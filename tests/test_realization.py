@@ -128,22 +128,26 @@ def test_state_from_a_file_continues_a_bed(tmp_path):
         assert np.array_equal(a["position"].values, b["position"].values)
 
 
+def break_tap(monkeypatch, at, exc):
+    """Make MCSimulation.tap raise `exc` in tap `at` (monkeypatch.undo() mends it)."""
+    from simcore import mc
+    real_tap = mc.MCSimulation.tap
+
+    def tap(self, k, rng):
+        if k == at:
+            raise exc
+        return real_tap(self, k, rng)
+    monkeypatch.setattr(mc.MCSimulation, "tap", tap)
+
+
 def test_a_failing_tap_keeps_the_completed_taps_and_resume_finishes_them(tmp_path, monkeypatch):
     from analysis.run import runner
     from analysis.config.scene import load
-    from simcore import mc
     scene = load(SMALL, ["n_particles=144", "settle.check_interval_per_particle=350"])
     long = tmp_path / "long.nc"
     runner.simulate(scene, 5, 3, long)
-    real_tap = mc.MCSimulation.tap
-
-    def failing_tap(self, k, rng):
-        if k == 2:
-            raise FloatingPointError("injected failure in tap 2")
-        return real_tap(self, k, rng)
-
     out = tmp_path / "r.nc"
-    monkeypatch.setattr(mc.MCSimulation, "tap", failing_tap)
+    break_tap(monkeypatch, 2, FloatingPointError("injected failure in tap 2"))
     with pytest.raises(runner.RunFailed, match="injected failure in tap 2"):
         runner.simulate(scene, 5, 3, out)
     assert not out.exists()                                 # nothing that looks complete
@@ -153,7 +157,7 @@ def test_a_failing_tap_keeps_the_completed_taps_and_resume_finishes_them(tmp_pat
         assert ds.attrs["status"] == "partial" and ds.attrs["taps_done"] == 1
     with pytest.raises(SceneError, match="--resume"):       # the saved taps are never overwritten silently
         runner.simulate(scene, 5, 3, out)
-    monkeypatch.setattr(mc.MCSimulation, "tap", real_tap)
+    monkeypatch.undo()
     runner.simulate(scene, 5, 3, out, resume=True)
     assert not runner.parts_dir(out).exists()
     assert_same_realization(long, out)
@@ -168,21 +172,13 @@ def test_an_interrupted_run_keeps_its_completed_taps_and_resume_finishes_them(tm
     for bit."""
     from analysis import cli
     from analysis.run import runner
-    from simcore import mc
     extra = ["--set", "n_particles=144", "--set", "settle.check_interval_per_particle=350", "--seed", "5",
              "--taps", "4"]
     long = tmp_path / "long.nc"
     assert main(["simulate", SMALL, *extra, "--out", str(long)]) == 0
     exc = KeyboardInterrupt if interrupt == "KeyboardInterrupt" else cli.Terminated
-    real_tap = mc.MCSimulation.tap
-
-    def interrupted_tap(self, k, rng):
-        if k == 3:
-            raise exc("terminated by signal 15 (SIGTERM)")
-        return real_tap(self, k, rng)
-
     out = tmp_path / "r.nc"
-    monkeypatch.setattr(mc.MCSimulation, "tap", interrupted_tap)
+    break_tap(monkeypatch, 3, exc("terminated by signal 15 (SIGTERM)"))
     capsys.readouterr()
     assert main(["simulate", SMALL, *extra, "--out", str(out)]) == (130 if interrupt == "KeyboardInterrupt" else 143)
     err = capsys.readouterr().err
@@ -192,7 +188,7 @@ def test_an_interrupted_run_keeps_its_completed_taps_and_resume_finishes_them(tm
     assert f"the completed taps 0..2 are kept in {runner.parts_dir(out)}/ (continue with --resume)" in err, err
     with xr.open_dataset(parts[0]) as ds:
         assert ds.attrs["status"] == "partial" and ds.attrs["taps_done"] == 2
-    monkeypatch.setattr(mc.MCSimulation, "tap", real_tap)
+    monkeypatch.undo()
     assert main(["simulate", SMALL, *extra, "--out", str(out), "--resume"]) == 0
     assert not runner.parts_dir(out).exists()
     assert_same_realization(long, out)
