@@ -209,26 +209,26 @@ def _mismatch(ds, scene, seed):
 
 def incompatibility(path, scene, seed, taps):
     """Why the realization file at `path` cannot be continued to `taps` taps of (scene, seed), or None."""
+    return _examine(path, scene, seed, taps)[0]
+
+
+def _examine(path, scene, seed, taps):
+    """(incompatibility, or None; the (first tap, last tap) the file holds, None if unreadable),
+    from one reading of the file."""
     try:
         ds = realization.open_realization(path)
     except RealizationFormatError as exc:
-        return str(exc).removeprefix(f"{path} ")
+        return str(exc).removeprefix(f"{path} "), None
+    done = int(ds.attrs["taps_done"])
+    span = (int(ds.attrs.get("first_tap", 0)), done)
     problem = _mismatch(ds, scene, seed)
     if problem:
-        return problem
+        return problem, span
     if ds.attrs.get("status") == "failed":
-        return f"holds a failed run ({ds.attrs.get('reason', 'no reason recorded')})"
-    done = int(ds.attrs["taps_done"])
+        return f"holds a failed run ({ds.attrs.get('reason', 'no reason recorded')})", span
     if done > taps:
-        return f"already holds {done} taps, more than the {taps} asked for"
-    return None
-
-
-def _span(path):
-    """(first tap, last tap) of a part, from its attributes."""
-    import xarray as xr
-    with xr.open_dataset(path) as ds:
-        return int(ds.attrs.get("first_tap", 0)), int(ds.attrs["taps_done"])
+        return f"already holds {done} taps, more than the {taps} asked for", span
+    return None, span
 
 
 def find_chain(candidates, scene, seed, first_tap, taps):
@@ -236,11 +236,11 @@ def find_chain(candidates, scene, seed, first_tap, taps):
     before `taps` and belongs to (scene, seed); unusable candidates are reported."""
     spans = {}
     for path in candidates:
-        problem = incompatibility(path, scene, seed, taps)
+        problem, span = _examine(path, scene, seed, taps)
         if problem:
             print(f"taprelax: not continuing from {path}: it {problem}", file=sys.stderr)
             continue
-        spans[Path(path)] = _span(path)
+        spans[Path(path)] = span
     chain, at = [], first_tap
     while True:
         nxt = [p for p, (a, b) in spans.items() if a == at]
