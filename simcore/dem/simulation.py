@@ -18,9 +18,9 @@ Memory order follows space: a pour is numbered cell by cell before it starts,
 and every tap begins by numbering the spheres cell by cell again (`renumber`), so
 that the force loop finds a sphere's partners near it in memory however the bed
 has rearranged and whatever order a bed given from a file came in (at 55 296
-spheres a bed numbered at random ran 1.3x slower, docs/MODELS.md).  `label[s]` is
-the sphere held in slot s; positions are handed out by label, so a sphere keeps
-its number in every output.
+spheres a bed numbered as tiled ran 1.23x slower than numbered by cell,
+docs/MODELS.md).  `label[s]` is the sphere held in slot s; positions are handed
+out by label, so a sphere keeps its number in every output.
 """
 import math
 
