@@ -351,7 +351,7 @@ def test_an_existing_realization_of_another_scene_is_not_overwritten(capsys, tmp
     rc, err = cli(capsys, "simulate", MC_TINY, "--set", "tap.gamma=0.3", "--taps", "0", "--out", out)
     assert rc == 2 and "different scene" in err
     rc, err = cli(capsys, "simulate", MC_TINY, "--seed", "1", "--taps", "0", "--out", out)    # another seed's file
-    assert rc == 2 and "realization of seed 0, this run is seed 1" in err, err
+    assert rc == 2 and "was run with seed 0, not 1" in err, err
     other = tmp_path / "other.nc"
     assert cli(capsys, "simulate", MC_TINY, "--set", "tap.gamma=0.3", "--taps", "0", "--out", other)[0] == 0
     before = snapshot(tmp_path)

@@ -197,7 +197,13 @@ class Realization:
 def _mismatch(ds, scene, seed):
     """Why the part `ds` is not of the realization (scene, seed), or None."""
     import yaml
-    old_scene, old_seed = yaml.safe_load(ds.attrs["scene"]), int(ds.attrs["seed"])
+    try:
+        old_scene = yaml.safe_load(ds.attrs["scene"])
+    except yaml.YAMLError:
+        return "is not a taprelax realization (its scene attribute is not YAML)"
+    if not isinstance(old_scene, dict):
+        return "is not a taprelax realization (its scene attribute is not a mapping)"
+    old_seed = int(ds.attrs["seed"])
     if old_seed != int(seed):
         return f"was run with seed {old_seed}, not {seed}"
     if _comparable(old_scene) != _comparable(scene):
@@ -420,15 +426,9 @@ def _not_of_scene(out, scene, seed, taps):
         return str(exc).removeprefix(f"{out} ")
     except OSError as exc:
         return f"cannot be read ({exc})"
-    import yaml
-    try:
-        old = yaml.safe_load(ds.attrs["scene"])
-    except yaml.YAMLError:
-        return "is not a taprelax realization (its scene attribute is not YAML)"
-    if not isinstance(old, dict) or _comparable(old) != _comparable(scene):
-        return "is a realization of a different scene"
-    if int(ds.attrs["seed"]) != int(seed):
-        return f"is the realization of seed {int(ds.attrs['seed'])}, this run is seed {seed}"
+    problem = _mismatch(ds, scene, seed)       # not a realization, another seed's or another scene's
+    if problem:
+        return problem
     if int(ds.attrs["taps_done"]) > taps:
         return f"holds taps up to {int(ds.attrs['taps_done'])}, more than this run's {taps}"
     return None
