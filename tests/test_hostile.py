@@ -584,6 +584,7 @@ def test_fuzz_scene_overrides_are_accepted_or_refused_naming_the_key(pairs):
 
 @FUZZ
 @given(overrides)
+@example(pairs=[])                 # always one accepted case: the stub must match _run's signature
 def test_fuzz_simulate_never_tracebacks_writes_outside_or_changes_a_file(pairs):
     """`taprelax simulate --set ...` up to the simulation itself (replaced by a stub): exit 2
     with one line naming a key, or accepted; no file outside --out, none changed."""
@@ -598,7 +599,7 @@ def test_fuzz_simulate_never_tracebacks_writes_outside_or_changes_a_file(pairs):
         before = snapshot(tmp)
         ran = []
         original = cli_module._run
-        cli_module._run = lambda args, sc, seed, taps: ran.append(sc)
+        cli_module._run = lambda args, sc, *rest: ran.append(sc)
         err = io.StringIO()
         try:
             with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
