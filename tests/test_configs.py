@@ -45,3 +45,29 @@ def test_shipped_config_builds_its_job_graph(name, tmp_path):
     simulated = stats.get("simulate_mc", 0) + stats.get("simulate_dem", 0)
     assert simulated == int(table["jobs"].sum()), (stats, table)          # one job per segment
     assert stats.get("realization", 0) == int(table["realizations"].sum()), (stats, table)
+
+
+def test_realizations_linked_through_a_bed_are_not_grouped(tmp_path):
+    """`--group-components simulate=k` batches single-segment realizations, but never one
+    that takes its bed from another sweep or gives one (the group would hold jobs linked
+    through the realization rule outside it)."""
+    import yaml
+    name = "reproduce_small.yaml"
+    shutil.copytree(ROOT / "config", tmp_path / "config")
+    sweeps = yaml.safe_load((ROOT / "config" / name).read_text())["sweeps"]
+    linked = {n for n, s in sweeps.items() if (s.get("initial") or {}).get("from_sweep")}
+    linked |= {sweeps[n]["initial"]["from_sweep"] for n in linked}
+    assert linked, f"config/{name} no longer links sweeps through beds"
+    proc = subprocess.run([sys.executable, "-m", "snakemake", "-n", "-s", str(ROOT / "Snakefile"),
+                           "-d", str(tmp_path), "--configfile", str(tmp_path / "config" / name),
+                           "--group-components", "simulate=4", "--cores", "1"],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    # a job inside a group job is printed indented under "Group job simulate"
+    jobs = re.findall(r"^( *)rule simulate_(?:mc|dem):\n\s+input:.*\n\s+output: results/segments/([^/]+)/",
+                      proc.stdout, re.M)
+    assert jobs
+    grouped = {sweep for indent, sweep in jobs if indent}
+    alone = {sweep for indent, sweep in jobs if not indent}
+    assert grouped and not grouped & linked, grouped
+    assert linked <= alone

@@ -43,6 +43,8 @@ try:
                          lambda sweep, point: REALIZATION.format(sweep=sweep, point=point)) if "sweeps" in config else {}
 except SceneError as exc:
     raise WorkflowError(str(exc))
+# the sweeps whose realizations are beds of another sweep's (initial.from_sweep)
+BED_SOURCES = {src for sw in SWEEPS.values() for src, _ in sw.beds.values()}
 # jobs run the installation that runs this workflow, never whatever `taprelax` is first on PATH
 TAPRELAX = f"{shlex.quote(sys.executable)} -m analysis.cli"
 # how often each job output has failed: a failed realization is written as a file with
@@ -217,7 +219,7 @@ def simulate_group(wc):
     a realization that takes its bed from another sweep's or gives one (a group would hold
     jobs linked through the realization rule outside it)."""
     sw = SWEEPS[wc.sweep]
-    linked = wc.point in sw.beds or any(src == wc.sweep for s in SWEEPS.values() for src, _ in s.beds.values())
+    linked = wc.point in sw.beds or wc.sweep in BED_SOURCES
     return "simulate" if len(sw.segments[wc.point]) == 1 and not linked else None
 
 
