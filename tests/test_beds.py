@@ -65,6 +65,23 @@ def test_a_dem_poured_bed_tapped_by_mc_has_no_overlap_and_records_its_source(dem
         assert abs(float(ds["nu"][0]) - float(src["nu"][0])) < 1e-3     # nu of the bed barely changed
 
 
+def test_a_sweep_reads_its_scene_file_once_not_once_per_realization(monkeypatch):
+    from analysis.config import scene as scene_module
+    from analysis.config.sweep import load_sweeps
+    reads = []
+    real = scene_module.read_yaml_file
+
+    def counted(path, what="scene file"):
+        reads.append(str(path))
+        return real(path, what)
+    monkeypatch.setattr(scene_module, "read_yaml_file", counted)
+    mc_tiny = str(SCENES / "mc_tiny.yaml")
+    sw = load_sweeps({"sweeps": {"s": {"scene": mc_tiny, "seeds": 3, "taps": 1,
+                                       "sweep": {"tap.gamma": [0.1, 0.2]}}}})["s"]
+    assert len(sw.scenes) == 6 and [s["tap"]["gamma"] for s in sw.scenes.values()] == [0.1] * 3 + [0.2] * 3
+    assert reads == [mc_tiny]
+
+
 def test_a_bed_file_is_read_hashed_and_converted_once_per_run(dem_bed, tmp_path, monkeypatch):
     """The provenance and the simulation take the same bed: one read, one SHA-256, one push_apart."""
     from analysis.config import build

@@ -292,12 +292,18 @@ def _as_integers(node, schema):
                 _as_integers(v, items)
 
 
-def load(path, overrides=()) -> dict:
+def read_scene(path) -> dict:
+    """A scene file's mapping as written (not validated): what `load` validates, read once
+    where one file gives many scenes (a sweep)."""
     raw = read_yaml_file(path, "scene file")
     if raw is not None and not isinstance(raw, dict):
         raise SceneError(f"scene file {path}: a scene must be a mapping of keys to values, "
                          f"not a {type(raw).__name__}")
-    return validate(apply_overrides(raw or {}, overrides))
+    return raw or {}
+
+
+def load(path, overrides=()) -> dict:
+    return validate(apply_overrides(read_scene(path), overrides))
 
 
 def _check_semantics(scene):

@@ -17,7 +17,8 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from analysis.config.scene import ALLOWED_NON_FINITE, SceneError, load, read_yaml, read_yaml_file
+from analysis.config.scene import (ALLOWED_NON_FINITE, SceneError, apply_overrides, read_scene, read_yaml,
+                                   read_yaml_file, validate)
 from analysis.store.cf import EXACT_FLOAT
 
 # keys that describe the same thing in different ways: setting one removes the others
@@ -317,7 +318,11 @@ def load_sweeps(config: dict, seconds_per_tap=None, realization_path=None):
         if adaptive:
             sw.adaptive_key = adaptive_key(spec, config)
         space = sw.space()
-        base_mode = _drive_mode(spec["scene"])
+        try:
+            raw = read_scene(spec["scene"])       # once per sweep, not once per realization
+        except SceneError as exc:
+            raise SceneError(f"sweep '{name}': {exc}") from None
+        base_mode = _drive_mode(raw)
         for pattern, (_, row) in zip(space.instance_patterns, table.iterrows()):
             if adaptive:
                 sw.points.setdefault(point_name(pattern), {})[int(row["seed"])] = pattern
@@ -332,7 +337,7 @@ def load_sweeps(config: dict, seconds_per_tap=None, realization_path=None):
                 sets += _overrides({"initial.state": "file", "initial.path": realization_path(src.name, twin),
                                     "initial.tap": bed.get("tap", "last"), "initial.from_sweep": src.name})
             try:
-                scene = load(spec["scene"], sets)
+                scene = validate(apply_overrides(raw, sets))
             except SceneError as exc:
                 raise SceneError(f"sweep '{name}', realization {pattern}: {exc}") from None
             if bed:
@@ -428,13 +433,10 @@ def _check_bed(name, pattern, scene, src, twin, tap):
                              f"(its files keep the taps {recorded}: observe.snapshots and the last tap)")
 
 
-def _drive_mode(scene_path):
-    """drive.mode of a scene file as written (tap when not given); errors are load()'s to report."""
-    try:
-        raw = read_yaml_file(scene_path, "scene file")
-    except SceneError:
-        return "tap"
-    drive = raw.get("drive") if isinstance(raw, dict) else None
+def _drive_mode(raw):
+    """drive.mode of a scene as written (tap when not given); what is wrong with it is
+    validate()'s to report."""
+    drive = raw.get("drive")
     return drive.get("mode", "tap") if isinstance(drive, dict) else "tap"
 
 
