@@ -417,6 +417,30 @@ def test_pull_names_a_realization_file_that_is_gone(capsys, tmp_path, realizatio
     assert rc == 2 and "gone" in err and "--sync" in err
 
 
+def test_pull_keeps_two_swept_keys_of_the_same_last_name_apart(capsys, tmp_path, realization_file):
+    """settle.delta0 and pour.delta0 swept together are two dimensions of the cube, named as
+    the workflow names them, not one 'delta0' holding whichever came last."""
+    import shutil
+    import xarray as xr
+    from analysis.store.catalog import Catalog
+    from analysis.config.scene import load as load_scene
+    cat = Catalog(tmp_path / "catalog.sqlite")
+    for name, settle, pour in (("a.nc", 0.1, 0.5), ("b.nc", 0.05, 0.4)):
+        f = tmp_path / name
+        shutil.copyfile(realization_file, f)
+        scene = load_scene(MC_TINY, [f"settle.delta0={settle}", f"pour.delta0={pour}"])
+        cat.start(f, scene, 0, 0, sweep="s", swept=["settle.delta0", "pour.delta0"])
+        cat.complete(f)
+    out = tmp_path / "p.nc"
+    rc, err = cli(capsys, "pull", "--db", tmp_path / "catalog.sqlite", "--sweep", "s", "--out", out)
+    assert rc == 0, err
+    with xr.open_dataset(out) as ds:
+        assert ds["settle_delta0"].values.tolist() == [0.05, 0.1]
+        assert ds["pour_delta0"].values.tolist() == [0.4, 0.5]
+        assert "delta0" not in ds.dims
+        assert int(ds["nu"].isel(tap=0).count()) == 2          # each realization at its own point
+
+
 def test_pull_never_writes_over_a_realization_the_catalog_records(capsys, tmp_path, realization_file):
     from analysis.store.catalog import sha256
     f = catalogued_copy(tmp_path, realization_file, "r.nc")

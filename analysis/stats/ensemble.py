@@ -180,10 +180,12 @@ def pull(catalog, sweep, where=None):
         raise CatalogError(f"{len(changed)} realization file(s) of sweep '{sweep}' differ from the SHA-256 the catalog "
                            f"recorded when they were written (modified or truncated; first: {changed[0]}): rerun the "
                            "workflow, which sets them aside and rebuilds them, or leave them out with --where")
+    from analysis.config.sweep import column_names
     swept = catalog.points(df["path"])
     points = []
     for path, seed in zip(df["path"], df["seed"]):
-        point = {k.split(".")[-1]: v for k, v in swept[path].items()}
+        columns = column_names(list(swept[path]))     # the workflow's names: settle_delta0 beside pour_delta0
+        point = {columns[k]: v for k, v in swept[path].items()}
         point["seed"] = int(seed)
         points.append(point)
     return open_cube(list(df["path"]), points).load()
