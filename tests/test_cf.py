@@ -118,3 +118,29 @@ def test_every_kind_of_file_passes_the_cf_check(tmp_path, checker):
     for name in [files[0].name, segment.name, dem.name, "ensemble.nc", "pull.nc", "comparison.nc", *kinds]:
         failed, errors = checker(tmp_path / name)
         assert not failed and not errors, (name, failed, errors)
+
+
+def test_every_number_of_the_scene_schema_that_has_a_dimension_names_its_units():
+    """A swept coordinate takes its units from the scene schema (analysis.config.scene.key_units):
+    every number there has them, and each is one the CF encoding knows or a UDUNITS name."""
+    from analysis.config.scene import _schema, key_units
+    from analysis.store.cf import NONDIMENSIONAL
+
+    def numbers(props, prefix=""):
+        for k, v in props.items():
+            key = prefix + k
+            if "properties" in v:
+                yield from numbers(v["properties"], key + ".")
+            types = v.get("type") if isinstance(v.get("type"), list) else [v.get("type")]
+            types += [a.get("type") for a in v.get("anyOf", [])]
+            if "number" in types:
+                yield key
+    keys = list(numbers(_schema()["properties"]))
+    assert len(keys) > 40
+    missing = [k for k in keys if key_units(k) is None]
+    assert not missing, missing
+    known = set(NONDIMENSIONAL) | {"1", "s", "Hz", "m", "J", "kg m-3", "N m-1", "m s-2"}
+    assert {key_units(k) for k in keys} <= known
+    assert key_units("tap.gamma") == "d" and key_units("drive.frequency") == "Hz"
+    assert key_units("settle.delta0") == key_units("pour.delta0") == "d"
+    assert key_units("no.such.key") is None and key_units("model") is None

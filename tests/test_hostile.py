@@ -438,6 +438,8 @@ def test_pull_keeps_two_swept_keys_of_the_same_last_name_apart(capsys, tmp_path,
         assert ds["settle_delta0"].values.tolist() == [0.05, 0.1]
         assert ds["pour_delta0"].values.tolist() == [0.4, 0.5]
         assert "delta0" not in ds.dims
+        assert ds["pour_delta0"].attrs == {"long_name": "swept scene parameter pour.delta0", "units": "1",
+                                           "nondimensional_unit": "d"}
         assert int(ds["nu"].isel(tap=0).count()) == 2          # each realization at its own point
 
 

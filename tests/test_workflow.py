@@ -84,9 +84,12 @@ def test_full_run_then_nothing_to_do(workdir):
     assert (workdir / "results/figures/compare_lift_vs_dilation.png").exists()
     with xr.open_dataset(workdir / "results/datasets/smoke_dem_portrait.nc") as ds:
         assert set(ds["improvement"].dims) == {"Gamma", "frequency"}
+        assert ds["frequency"].attrs["units"] == "Hz" and ds["Gamma"].attrs["units"] == "1"   # from the scene schema
     assert len(list((workdir / "results" / "logs" / "simulate").rglob("*.log"))) == 4 * 2 + 2 + 8
     with xr.open_dataset(workdir / "results/datasets/smoke/ensemble.nc") as ds:
         assert ds["nu"].dims == ("gamma", "seed", "tap") and ds["nu_mean"].dims == ("gamma", "tap")
+        assert ds["gamma"].attrs == {"long_name": "swept scene parameter tap.gamma", "units": "1",
+                                     "nondimensional_unit": "d"}
     assert planned(workdir) == {}
 
 
@@ -120,6 +123,8 @@ def test_pull_gives_the_cube_and_the_catalog_lists_what_is_in_progress(workdir, 
     assert main(["pull", "--db", db, "--sweep", "smoke", "--out", str(out)]) == 0
     with xr.open_dataset(out) as ds:
         assert ds["nu"].dims == ("gamma", "seed", "tap") and ds.sizes["tap"] == 3
+        assert ds["gamma"].attrs["long_name"] == "swept scene parameter tap.gamma"
+        assert ds["gamma"].attrs["nondimensional_unit"] == "d"
         assert ds["nu_profile"].dims == ("gamma", "seed", "profile_tap", "y")
     capsys.readouterr()
     assert main(["catalog", "--db", db, "--in-progress"]) == 0

@@ -138,6 +138,17 @@ def _schema():
     return read_yaml(text)
 
 
+def key_units(key):
+    """The units the scene schema gives a dotted scene key ("d", "Hz", "1", ...; see its
+    `units` entries), None for a key it gives none (a count, a name, a flag)."""
+    node = {"properties": _schema()["properties"]}
+    for part in str(key).split("."):
+        node = (node.get("properties") or {}).get(part)
+        if not isinstance(node, dict):
+            return None
+    return node.get("units")
+
+
 @functools.lru_cache(maxsize=1)
 def _validator_with_defaults():
     # jsonschema's documented recipe: fill "default"s while validating "properties"

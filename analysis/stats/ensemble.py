@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from analysis.store.cf import units_of
+from analysis.store.cf import units_attrs, units_of
 
 STEADY_SIGMA = 1e-3
 BULKY = ("position", "snapshot_position")   # per-particle data stays in the realization files
@@ -49,8 +49,9 @@ def finished(files, table):
     return [files[k] for k in keep], table.iloc[keep].reset_index(drop=True), missing
 
 
-def open_cube(files, points):
-    """files[i] is the realization at points[i] = {dim: value, ..., "seed": s}."""
+def open_cube(files, points, keys=None):
+    """files[i] is the realization at points[i] = {dim: value, ..., "seed": s}; keys maps a
+    dim to its dotted scene key (gamma: tap.gamma), for its long name and units."""
     by_path = {str(Path(f).resolve()): p for f, p in zip(files, points)}
     if len(by_path) != len(files):
         raise ValueError("the same realization file is listed twice")
@@ -59,7 +60,7 @@ def open_cube(files, points):
         point = by_path[str(Path(ds.encoding["source"]).resolve())]
         ds = _per_tap_only(ds).drop_vars(SERIES, errors="ignore").drop_dims("sample", errors="ignore")
         ds.attrs = {k: v for k, v in ds.attrs.items() if k in ("model", "n_particles", "code_version")}
-        return _name_points(ds.expand_dims({k: [v] for k, v in point.items()}), point)
+        return _name_points(ds.expand_dims({k: [v] for k, v in point.items()}), point, keys)
 
     ds = xr.open_mfdataset([str(f) for f in files], preprocess=preprocess, combine="by_coords",
                            join="outer", combine_attrs="drop_conflicts", engine="netcdf4",
@@ -68,7 +69,7 @@ def open_cube(files, points):
     return ds
 
 
-def series_cube(files, points):
+def series_cube(files, points, keys=None):
     """nu against time within taps, (swept..., seed, tap, sample), padded with NaN to the longest series."""
     pieces = []
     for f, point in zip(files, points):
@@ -81,13 +82,23 @@ def series_cube(files, points):
               .expand_dims({k: [v] for k, v in point.items()}) for p, point in zip(pieces, points)]
     out = xr.combine_by_coords(padded, combine_attrs="drop_conflicts")
     out["sample"].attrs.update(units="1", long_name="sample of nu within the tap (series_time gives its time)")
-    return _name_points(out, points[0] if points else {})
+    return _name_points(out, points[0] if points else {}, keys)
 
 
-def _name_points(ds, point):
-    """The swept coordinates and `seed` with long names (CF: every variable has one)."""
+def _name_points(ds, point, keys=None):
+    """The swept coordinates and `seed` with long names (CF: every variable has one) and,
+    where the scene schema gives them, units; keys maps a coordinate to its dotted scene
+    key where the two differ (gamma: tap.gamma)."""
+    from analysis.config.scene import key_units
     for k in point:
-        ds[k].attrs["long_name"] = "seed of the realization" if k == "seed" else f"swept scene parameter {k}"
+        if k == "seed":
+            ds[k].attrs["long_name"] = "seed of the realization"
+            continue
+        key = (keys or {}).get(k, k)
+        ds[k].attrs["long_name"] = f"swept scene parameter {key}"
+        units = key_units(key)
+        if units is not None:
+            ds[k].attrs.update(units_attrs(units))
     return ds
 
 
@@ -114,9 +125,9 @@ def point_label(point, names=None):
                      for k, v in point.items())
 
 
-def cube(files, params: pd.DataFrame):
+def cube(files, params: pd.DataFrame, keys=None):
     """open_cube with the points given as a table (one row per file, columns = dims)."""
-    return open_cube(files, records(params))
+    return open_cube(files, records(params), keys)
 
 
 def initial_state(ds):
@@ -182,10 +193,11 @@ def pull(catalog, sweep, where=None):
                            "workflow, which sets them aside and rebuilds them, or leave them out with --where")
     from analysis.config.sweep import column_names
     swept = catalog.points(df["path"])
-    points = []
+    points, keys = [], {}
     for path, seed in zip(df["path"], df["seed"]):
         columns = column_names(list(swept[path]))     # the workflow's names: settle_delta0 beside pour_delta0
         point = {columns[k]: v for k, v in swept[path].items()}
         point["seed"] = int(seed)
         points.append(point)
-    return open_cube(list(df["path"]), points).load()
+        keys.update({c: k for k, c in columns.items()})
+    return open_cube(list(df["path"]), points, keys).load()

@@ -38,7 +38,7 @@ LABEL_SUFFIX = "_label"
 
 # unit names used in the code -> the nondimensional_unit they become (units "1")
 NONDIMENSIONAL = {"d": "d", "d^2": "d^2", "d^3": "d^3", "d^-3": "d^-3", "m g d": "m g d",
-                  "taps": "tap"}
+                  "(m g d)^-1": "(m g d)^-1", "taps": "tap"}
 
 
 def attr_name(key):

@@ -10,6 +10,7 @@ rule aggregate:
         "../envs/taprelax.yaml"
     params:
         table=lambda wc: SWEEPS[wc.sweep].table,
+        scene_keys=lambda wc: SWEEPS[wc.sweep].keys,
         adaptive=lambda wc: bool(SWEEPS[wc.sweep].adaptive),
         rows=lambda wc: {REALIZATION.format(sweep=wc.sweep, point=p): i for i, p in enumerate(SWEEPS[wc.sweep].scenes)},
         analyses=lambda wc: SWEEPS[wc.sweep].analyses,

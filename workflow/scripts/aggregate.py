@@ -16,8 +16,9 @@ if snakemake.params.adaptive:   # the realizations each point ran, and what it r
     table = table.iloc[[snakemake.params.rows[f] for f in files]].reset_index(drop=True)
 files, table, missing = finished(files, table)
 analyses = snakemake.params.analyses
-series = series_cube(files, records(table)) if "nu_vs_time" in analyses else None
-ens = ensemble_dataset(cube(files, table).load(), analyses, series)
+keys = snakemake.params.scene_keys       # column -> dotted scene key, for the coordinates' names and units
+series = series_cube(files, records(table), keys) if "nu_vs_time" in analyses else None
+ens = ensemble_dataset(cube(files, table, keys).load(), analyses, series)
 ens.attrs["sweep"] = snakemake.wildcards.sweep
 if points is not None:
     from analysis.stats.adaptive import point_variables
