@@ -13,7 +13,7 @@ overflows is reported, never silently truncated.
 
 `geom` is a float64 array [nx, ny, nz, hx, hy, hz, y0, lx, lz].
 
-Why one file of about 600 lines: it also holds the MC neighbour rows (a Verlet list
+Why one file of about 580 lines: it also holds the MC neighbour rows (a Verlet list
 of image copies, built from the grid and re-referenced sphere by sphere through it)
 and the prefetch intrinsic their kernel uses; rows and grid share the cell
 arithmetic, and the MC kernel that reads them sits in simcore/mc.py.
@@ -184,47 +184,6 @@ def unit_sphere_overlaps(i, x, y, z, pos, geom, count, members):
     return False
 
 
-@njit(cache=True)
-def _count_or_fill_pairs(pos, geom, count, members, cell_of, rc, out_i, out_j, fill):
-    nx = int(geom[0])
-    ny = int(geom[1])
-    nz = int(geom[2])
-    lx = geom[7]
-    lz = geom[8]
-    rc2 = rc * rc
-    npair = 0
-    for i in range(pos.shape[0]):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
-        zi = pos[i, 2]
-        c = cell_of[i]
-        ix = c % nx
-        iz = (c // nx) % nz
-        iy = c // (nx * nz)
-        for oy in range(-1, 2):
-            jy = iy + oy
-            if jy < 0 or jy >= ny:
-                continue
-            for oz in range(-1, 2):
-                jz, sz = wrap_cell(iz + oz, nz, lz)
-                for ox in range(-1, 2):
-                    jx, sx = wrap_cell(ix + ox, nx, lx)
-                    cc = (jy * nz + jz) * nx + jx
-                    for k in range(count[cc]):
-                        j = members[cc, k]
-                        if j <= i:
-                            continue
-                        dx = pos[j, 0] + sx - xi
-                        dy = pos[j, 1] - yi
-                        dz = pos[j, 2] + sz - zi
-                        if dx * dx + dy * dy + dz * dz <= rc2:
-                            if fill:
-                                out_i[npair] = i
-                                out_j[npair] = j
-                            npair += 1
-    return npair
-
-
 def find_pairs(pos, lx, lz, rc, capacity=32):
     """All pairs i < j with centre distance <= rc (periodic in x and z), in O(N).
 
@@ -235,11 +194,8 @@ def find_pairs(pos, lx, lz, rc, capacity=32):
         return empty, empty
     geom = make_geometry(lx, lz, float(pos[:, 1].min()), float(pos[:, 1].max()) + rc, rc)
     count, members, _, cell_of = cells_for(pos, geom, capacity)
-    npair = _count_or_fill_pairs(pos, geom, count, members, cell_of, rc, empty, empty, False)
-    out_i = np.empty(npair, dtype=np.int32)
-    out_j = np.empty(npair, dtype=np.int32)
-    _count_or_fill_pairs(pos, geom, count, members, cell_of, rc, out_i, out_j, True)
-    return out_i, out_j
+    nb_count, _, out_j, _, _, _ = _candidates(pos, geom, count, members, cell_of, rc, True)
+    return np.repeat(np.arange(n, dtype=np.int32), nb_count), out_j
 
 
 # ---------------------------------------------------------------------------
@@ -280,10 +236,12 @@ def neighbour_rows_fit(lx, lz, skin):
 
 
 @njit(cache=True)
-def _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, out_j, out_sx, out_sz, out_d2,
+def _neighbour_candidates(pos, geom, count, members, cell_of, rc, half, nb_count, out_j, out_sx, out_sz, out_d2,
                           offsets, fill):
     """Count (fill = False) or list (fill = True, at `offsets`) every periodic neighbour
-    within rc of each sphere, both ways round."""
+    within rc of each sphere: both ways round, or with `half` only those of higher index
+    (each pair once, i < j).  The one walk over the 27 cells around a sphere, for the
+    neighbour rows and for find_pairs."""
     nx = int(geom[0])
     ny = int(geom[1])
     nz = int(geom[2])
@@ -310,7 +268,7 @@ def _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, out_
                     cc = (jy * nz + jz) * nx + jx
                     for m in range(count[cc]):
                         j = members[cc, m]
-                        if j == i:
+                        if j == i or (half and j < i):
                             continue
                         dx = pos[j, 0] + sx - xi
                         dy = pos[j, 1] - yi
@@ -325,6 +283,27 @@ def _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, out_
                                 out_d2[e] = d2
                             k += 1
         nb_count[i] = k
+
+
+def _candidates(pos, geom, count, members, cell_of, rc, half):
+    """(nb_count, offsets, j, sx, sz, d2): every sphere's neighbours within rc as one flat
+    list, sphere by sphere from offsets[i] (see _neighbour_candidates)."""
+    n = pos.shape[0]
+    nb_count = np.zeros(n, dtype=np.int64)
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    dummy_i = np.empty(0, dtype=np.int32)
+    dummy_f = np.empty(0)
+    _neighbour_candidates(pos, geom, count, members, cell_of, rc, half, nb_count, dummy_i, dummy_f, dummy_f,
+                          dummy_f, offsets, False)
+    np.cumsum(nb_count, out=offsets[1:])
+    total = offsets[n]
+    cand_j = np.empty(total, dtype=np.int32)
+    cand_sx = np.empty(total)
+    cand_sz = np.empty(total)
+    cand_d2 = np.empty(total)
+    _neighbour_candidates(pos, geom, count, members, cell_of, rc, half, nb_count, cand_j, cand_sx, cand_sz,
+                          cand_d2, offsets, True)
+    return nb_count, offsets, cand_j, cand_sx, cand_sz, cand_d2
 
 
 def _row_storage(e_total):
@@ -421,21 +400,7 @@ def build_neighbour_rows(pos, lx, lz, skin):
     count, members, slot, cell_of, bad = build_cells(pos, geom, REF_CELL_CAPACITY)
     if bad >= 0:
         raise RuntimeError("neighbour rows: a cell holds more than 64 centres (overlapping spheres?)")
-    nb_count = np.zeros(n, dtype=np.int64)
-    dummy_i = np.empty(0, dtype=np.int32)
-    dummy_f = np.empty(0)
-    offsets = np.zeros(n + 1, dtype=np.int64)
-    _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, dummy_i, dummy_f, dummy_f,
-                          dummy_f, offsets, False)
-    for i in range(n):
-        offsets[i + 1] = offsets[i] + nb_count[i]
-    total = offsets[n]
-    cand_j = np.empty(total, dtype=np.int32)
-    cand_sx = np.empty(total)
-    cand_sz = np.empty(total)
-    cand_d2 = np.empty(total)
-    _neighbour_candidates(pos, geom, count, members, cell_of, rc, nb_count, cand_j, cand_sx, cand_sz,
-                          cand_d2, offsets, True)
+    nb_count, offsets, cand_j, cand_sx, cand_sz, cand_d2 = _candidates(pos, geom, count, members, cell_of, rc, False)
     start = np.empty(n + 1, dtype=np.int32)
     deg = np.empty(n, dtype=np.int32)
     _row_starts(nb_count, ROW_SLACK, start)
