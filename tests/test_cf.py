@@ -120,7 +120,7 @@ def test_every_kind_of_file_passes_the_cf_check(tmp_path, checker):
         assert not failed and not errors, (name, failed, errors)
 
 
-def test_every_number_of_the_scene_schema_that_has_a_dimension_names_its_units():
+def test_every_number_of_the_scene_schema_names_its_units():
     """A swept coordinate takes its units from the scene schema (analysis.config.scene.key_units):
     every number there has them, and each is one the CF encoding knows or a UDUNITS name."""
     from analysis.config.scene import _schema, key_units
