@@ -23,13 +23,19 @@ def job_stats(output):
             if m.group(1) not in ("total", "job")}
 
 
-@pytest.mark.parametrize("name", CONFIGS)
-def test_shipped_config_builds_its_job_graph(name, tmp_path):
+def dry_run(tmp_path, name, *extra):
+    """`snakemake -n` of config/`name` in a copy of config/ under tmp_path; its output."""
     shutil.copytree(ROOT / "config", tmp_path / "config")
     proc = subprocess.run([sys.executable, "-m", "snakemake", "-n", "-s", str(ROOT / "Snakefile"),
-                           "-d", str(tmp_path), "--configfile", str(tmp_path / "config" / name)],
+                           "-d", str(tmp_path), "--configfile", str(tmp_path / "config" / name), *extra],
                           capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 0, f"snakemake -n refused config/{name}:\n{proc.stdout[-2000:]}{proc.stderr[-2000:]}"
+    return proc
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_shipped_config_builds_its_job_graph(name, tmp_path):
+    proc = dry_run(tmp_path, name)
     stats = job_stats(proc.stdout + proc.stderr)
     assert stats, f"config/{name} schedules no job"
     if name == "workprecision.yaml":
@@ -53,16 +59,11 @@ def test_realizations_linked_through_a_bed_are_not_grouped(tmp_path):
     through the realization rule outside it)."""
     import yaml
     name = "reproduce_small.yaml"
-    shutil.copytree(ROOT / "config", tmp_path / "config")
     sweeps = yaml.safe_load((ROOT / "config" / name).read_text())["sweeps"]
     linked = {n for n, s in sweeps.items() if (s.get("initial") or {}).get("from_sweep")}
     linked |= {sweeps[n]["initial"]["from_sweep"] for n in linked}
     assert linked, f"config/{name} no longer links sweeps through beds"
-    proc = subprocess.run([sys.executable, "-m", "snakemake", "-n", "-s", str(ROOT / "Snakefile"),
-                           "-d", str(tmp_path), "--configfile", str(tmp_path / "config" / name),
-                           "--group-components", "simulate=4", "--cores", "1"],
-                          capture_output=True, text=True, cwd=tmp_path)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    proc = dry_run(tmp_path, name, "--group-components", "simulate=4", "--cores", "1")
     # a job inside a group job is printed indented under "Group job simulate"
     jobs = re.findall(r"^( *)rule simulate_(?:mc|dem):\n\s+input:.*\n\s+output: results/segments/([^/]+)/",
                       proc.stdout, re.M)

@@ -398,15 +398,16 @@ def test_the_catalog_names_an_unknown_key_and_odd_where(capsys, tmp_path, realiz
     assert snapshot(tmp_path) == before
 
 
-def catalogued_copy(tmp_path, realization_file, name):
-    """A copy of the realization as `name`, recorded complete in tmp_path/catalog.sqlite (sweep s)."""
+def catalogued_copy(tmp_path, realization_file, name, sets=(), swept=("tap.gamma",)):
+    """A copy of the realization as `name`, recorded complete in tmp_path/catalog.sqlite (sweep s)
+    as a run of mc_tiny with the overrides `sets`, swept over `swept`."""
     import shutil
     from analysis.store.catalog import Catalog
     from analysis.config.scene import load as load_scene
     f = tmp_path / name
     shutil.copyfile(realization_file, f)
     cat = Catalog(tmp_path / "catalog.sqlite")
-    cat.start(f, load_scene(MC_TINY), 0, 0, sweep="s", swept=["tap.gamma"])
+    cat.start(f, load_scene(MC_TINY, list(sets)), 0, 0, sweep="s", swept=list(swept))
     cat.complete(f)
     return f
 
@@ -420,17 +421,10 @@ def test_pull_names_a_realization_file_that_is_gone(capsys, tmp_path, realizatio
 def test_pull_keeps_two_swept_keys_of_the_same_last_name_apart(capsys, tmp_path, realization_file):
     """settle.delta0 and pour.delta0 swept together are two dimensions of the cube, named as
     the workflow names them, not one 'delta0' holding whichever came last."""
-    import shutil
     import xarray as xr
-    from analysis.store.catalog import Catalog
-    from analysis.config.scene import load as load_scene
-    cat = Catalog(tmp_path / "catalog.sqlite")
     for name, settle, pour in (("a.nc", 0.1, 0.5), ("b.nc", 0.05, 0.4)):
-        f = tmp_path / name
-        shutil.copyfile(realization_file, f)
-        scene = load_scene(MC_TINY, [f"settle.delta0={settle}", f"pour.delta0={pour}"])
-        cat.start(f, scene, 0, 0, sweep="s", swept=["settle.delta0", "pour.delta0"])
-        cat.complete(f)
+        catalogued_copy(tmp_path, realization_file, name, [f"settle.delta0={settle}", f"pour.delta0={pour}"],
+                        ["settle.delta0", "pour.delta0"])
     out = tmp_path / "p.nc"
     rc, err = cli(capsys, "pull", "--db", tmp_path / "catalog.sqlite", "--sweep", "s", "--out", out)
     assert rc == 0, err
