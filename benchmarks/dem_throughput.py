@@ -24,7 +24,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.append(str(Path(__file__).resolve().parents[1]))      # the repo as a fallback: PYTHONPATH (benchmarks/ab.py) wins
 
 from simcore.dem import DEMParams, DEMSimulation, Drive, Integrator, Material  # noqa: E402
 from simcore.rng import stage_rng  # noqa: E402

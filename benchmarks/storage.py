@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.append(str(Path(__file__).resolve().parent.parent))      # the repo as a fallback: PYTHONPATH (benchmarks/ab.py) wins
 
 from analysis.store import realization as R          # noqa: E402
 from analysis.config.scene import load                # noqa: E402
