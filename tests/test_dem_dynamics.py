@@ -1,5 +1,6 @@
 """DEM dynamics: integrator, floor, protocols, stability checks, history, checkpoints."""
 import math
+import platform
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ from simcore.dem import kernels as K
 from simcore.packings import fcc_crystal
 from simcore.rng import stage_rng
 
-from dem_helpers import small_sim
+from dem_helpers import MXCSR_DENORMAL, MXCSR_UNDERFLOW, small_sim, x86_fp_flags_raised
 
 
 def test_free_fall_follows_the_parabola():
@@ -287,3 +288,21 @@ def test_reference_pour_and_taps(mu):
     for k in (1, 2):
         d = s.tap(k)
         assert d["dem_max_overlap"] < 0.01       # well below 1 % of d in the Gamma = 2 tap
+
+
+
+@pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="reads the x86 MXCSR flags")
+def test_a_frictional_bed_computes_with_no_subnormal_number():
+    """Walton's bracket is exactly 0 for a sliding contact and for a listed pair that does
+    not touch; its cube root from 0 once started at 2^-342, whose cube is subnormal, and
+    an Intel core takes a microcode assist of ~100 cycles for every subnormal operand (the
+    kernel ran 1.2x slower at rest).  Through the settle of a frictional bed and a tap
+    (sliding, separating, landing and resting contacts), the x86 status flags may record
+    neither a subnormal operand nor an underflow."""
+    drive = Drive(frequency=15.0, amplitude=0.3 * 0.02, relax_time=0.05)
+    p = DEMParams(n=48, lx=4.0, lz=4.0, material=Material(friction=0.3), initial="crystal", drive=drive)
+    s = DEMSimulation(p)
+    flags = x86_fp_flags_raised(lambda: s.prepare(stage_rng(0, 0)))
+    assert s.census()[2] > 10                                     # the settled bed has sliding contacts
+    flags |= x86_fp_flags_raised(lambda: s.tap(1))
+    assert not flags & (MXCSR_DENORMAL | MXCSR_UNDERFLOW), hex(flags)

@@ -134,8 +134,15 @@ def cube_root(x):
     A first guess from the high 32 bits of x (exponent and mantissa divided by
     three, relative error < 4 %; integer arithmetic on 32-bit quantities, which
     vectorises), then two Halley steps y <- y (y^3 + 2x) / (2 y^3 + x) (cubic
-    convergence).  Arguments below 1e-90 (where the intermediate products would
-    underflow far below) give 0: in Walton's law that is a stiffness under 1e-30 K0."""
+    convergence).  Arguments below 1e-90 give 0: in Walton's law that is a
+    stiffness under 1e-30 K0.  They are common (a sliding contact has a bracket of
+    exactly 0, a lane that does not touch too; 11 % of the lanes of a bed at rest),
+    and the steps are done on 1 in their place: from x = 0 the guess 2^-342 would
+    make y^3 subnormal, and every subnormal operand costs an Intel core a microcode
+    assist of ~100 cycles (a third of the four-lane vectors of the contact loop hit
+    one; the loop ran 1.5x slower).  Above 1e-90 the arithmetic is unchanged."""
+    normal = x >= 1e-90
+    x = x if normal else 1.0
     hi = _bits_of(x) >> 32
     # hi // 3 as a multiply-shift (exact for 0 <= hi < 2^32), plus the bias of the exponent
     y = _float_of((((hi * 0xAAAAAAAB) >> 33) + 0x2A9F7893) << 32)
@@ -143,7 +150,7 @@ def cube_root(x):
     y = y * (y3 + 2.0 * x) / (2.0 * y3 + x)
     y3 = y * y * y
     y = y * (y3 + 2.0 * x) / (2.0 * y3 + x)
-    return y if x >= 1e-90 else 0.0
+    return y if normal else 0.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
