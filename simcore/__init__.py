@@ -9,7 +9,29 @@ model-specific kernels.
 `mc.MCSimulation` and `dem.DEMSimulation` follow it.  A model that records nu
 against time within a tap also follows `RecordsTimeSeries`.
 """
+import hashlib
+from pathlib import Path
 from typing import Protocol, runtime_checkable
+
+import numba
+
+
+def _numba_cache_for_these_sources():
+    """Compiled kernels are cached in a directory named by a digest of every source
+    file of this package.  Numba checks a cached function only against its own file:
+    a kernel that inlines a law from another module (the contact list inlines
+    dem/laws.py) would otherwise keep running the old law after that module changed,
+    with nothing to say so.  Any change here compiles everything once; a user's
+    NUMBA_CACHE_DIR is kept as the base."""
+    root = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    base = Path(numba.config.CACHE_DIR) if numba.config.CACHE_DIR else root / "__pycache__"
+    numba.config.CACHE_DIR = str(base / f"numba-{digest.hexdigest()[:16]}")
+
+
+_numba_cache_for_these_sources()
 
 
 @runtime_checkable
