@@ -31,7 +31,24 @@ def _numba_cache_for_these_sources():
     numba.config.CACHE_DIR = str(base / f"numba-{digest.hexdigest()[:16]}")
 
 
+def _wide_vectors_on_avx512():
+    """Let LLVM use 512-bit vectors where the CPU has them.  For skylake-avx512 and later
+    it prefers 256-bit ones (early AVX-512 parts clocked down for them), but Walton's law
+    over the contact list is bound by its chain of divisions and square roots, not by
+    throughput: 8 lanes per chain instead of 4 ran the reference DEM bed at rest 1.11x
+    faster (docs/MODELS.md, Cost).  Each lane does the same IEEE operations at any vector
+    width, so results are bit for bit those of a 256-bit or scalar build (a run resumed on
+    a node without AVX-512 continues identically).  NUMBA_CPU_FEATURES, when set, wins."""
+    if numba.config.CPU_FEATURES is not None:
+        return
+    from numba.core.codegen import get_host_cpu_features
+    features = get_host_cpu_features()
+    if "+avx512f" in features.split(","):
+        numba.config.CPU_FEATURES = features + ",-prefer-256-bit"
+
+
 _numba_cache_for_these_sources()
+_wide_vectors_on_avx512()
 
 
 @runtime_checkable

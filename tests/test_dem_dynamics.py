@@ -1,6 +1,9 @@
 """DEM dynamics: integrator, floor, protocols, stability checks, history, checkpoints."""
 import math
+import os
 import platform
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -306,3 +309,37 @@ def test_a_frictional_bed_computes_with_no_subnormal_number():
     assert s.census()[2] > 10                                     # the settled bed has sliding contacts
     flags |= x86_fp_flags_raised(lambda: s.tap(1))
     assert not flags & (MXCSR_DENORMAL | MXCSR_UNDERFLOW), hex(flags)
+
+
+_TAP_48 = """
+import sys
+import numpy as np
+from simcore.dem import DEMParams, DEMSimulation, Drive, Material
+from simcore.rng import stage_rng
+p = DEMParams(n=48, lx=4.0, lz=4.0, material=Material(friction=0.3), initial="crystal",
+              drive=Drive(frequency=15.0, amplitude=0.3 * 0.02, relax_time=0.05))
+s = DEMSimulation(p)
+s.prepare(stage_rng(0, 0))
+s.tap(1)
+np.savez(sys.argv[1], **s.checkpoint())
+"""
+
+
+@pytest.mark.slow
+def test_512_bit_vectors_give_the_bits_of_256_bit_ones(tmp_path):
+    """simcore lets LLVM use 512-bit vectors on AVX-512 hosts; every lane does the same IEEE
+    operations at any width, so a settle and a tap (friction, landing) must come out bit
+    for bit as from a build that prefers 256-bit vectors (a node without AVX-512)."""
+    from numba.core.codegen import get_host_cpu_features
+    features = get_host_cpu_features()
+    if "+avx512f" not in features.split(","):
+        pytest.skip("no AVX-512 on this host")
+    runs = {}
+    for name, extra in (("512", "-prefer-256-bit"), ("256", "+prefer-256-bit")):
+        env = dict(os.environ, NUMBA_CPU_FEATURES=f"{features},{extra}", NUMBA_CACHE_DIR=str(tmp_path / name))
+        out = tmp_path / f"{name}.npz"
+        subprocess.run([sys.executable, "-c", _TAP_48, str(out)], env=env, check=True)
+        runs[name] = np.load(out)
+    assert runs["512"].files == runs["256"].files
+    for key in runs["512"].files:
+        assert np.array_equal(runs["512"][key], runs["256"][key]), key
