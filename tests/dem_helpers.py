@@ -27,7 +27,6 @@ def run_until(sim, cond, max_steps, chunk=1):
     raise AssertionError(f"condition not met within {max_steps} steps")
 
 
-
 # --- the x86 floating-point status flags (MXCSR) ------------------------------
 
 MXCSR_DENORMAL, MXCSR_UNDERFLOW = 0x02, 0x10       # a subnormal operand; a result that underflowed

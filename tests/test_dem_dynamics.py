@@ -293,13 +293,12 @@ def test_reference_pour_and_taps(mu):
         assert d["dem_max_overlap"] < 0.01       # well below 1 % of d in the Gamma = 2 tap
 
 
-
 @pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="reads the x86 MXCSR flags")
 def test_a_frictional_bed_computes_with_no_subnormal_number():
     """Walton's bracket is exactly 0 for a sliding contact and for a listed pair that does
     not touch; its cube root from 0 once started at 2^-342, whose cube is subnormal, and
-    an Intel core takes a microcode assist of ~100 cycles for every subnormal operand (the
-    kernel ran 1.2x slower at rest).  Through the settle of a frictional bed and a tap
+    an Intel core takes a microcode assist for every subnormal operand (the law pass of a
+    bed at rest ran 1.2x slower).  Through the settle of a frictional bed and a tap
     (sliding, separating, landing and resting contacts), the x86 status flags may record
     neither a subnormal operand nor an underflow."""
     drive = Drive(frequency=15.0, amplitude=0.3 * 0.02, relax_time=0.05)

@@ -139,8 +139,8 @@ def cube_root(x):
     exactly 0, a lane that does not touch too; 11 % of the lanes of a bed at rest),
     and the steps are done on 1 in their place: from x = 0 the guess 2^-342 would
     make y^3 subnormal, and every subnormal operand costs an Intel core a microcode
-    assist of ~100 cycles (a third of the four-lane vectors of the contact loop hit
-    one; the loop ran 1.5x slower).  Above 1e-90 the arithmetic is unchanged."""
+    assist (a third of the four-lane vectors of the contact loop hit one, and the law
+    pass of a bed at rest ran 1.2x slower).  Above 1e-90 the arithmetic is unchanged."""
     normal = x >= 1e-90
     x = x if normal else 1.0
     hi = _bits_of(x) >> 32
