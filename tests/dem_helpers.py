@@ -1,4 +1,6 @@
 """Small DEM scenes for the tests: a few spheres at given positions (units of d)."""
+import functools
+
 import numpy as np
 
 from simcore.dem import DEMParams, DEMSimulation, Drive, Integrator, Material
@@ -32,6 +34,7 @@ def run_until(sim, cond, max_steps, chunk=1):
 MXCSR_DENORMAL, MXCSR_UNDERFLOW = 0x02, 0x10       # a subnormal operand; a result that underflowed
 
 
+@functools.lru_cache(maxsize=1)     # compiled once per process, not once per use
 def _mxcsr_exchange():
     """A compiled function that puts its argument into MXCSR and returns what was there."""
     from llvmlite import ir
