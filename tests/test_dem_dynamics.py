@@ -249,10 +249,11 @@ def test_a_run_does_not_depend_on_how_it_is_split_into_kernel_calls():
 
 
 def test_the_contact_list_margin_changes_nothing_but_speed():
-    """The contact list holds the pairs closer than (1 + margin) d and is built again
-    before a pair outside it can touch.  Listing every neighbour-list pair (margin
-    0.2 d, above the skin) must give the same run bit for bit: a touching pair the
-    list missed, or history lost at a build, would show."""
+    """The contact list holds the pairs closer than (1 + margin) d and is looked at again
+    (`contact_list.revalidate`) or built again before a pair outside it can touch.
+    Listing every neighbour-list pair (margin 0.2 d, above the skin) must give the
+    same run bit for bit: a touching pair the list missed, or history lost at a
+    build, would show."""
     drive = Drive(frequency=15.0, amplitude=0.3 * 0.02, relax_time=0.02)
     p = DEMParams(n=48, lx=4.0, lz=4.0, material=Material(friction=0.3), initial="crystal", drive=drive)
     runs = []
@@ -265,7 +266,8 @@ def test_the_contact_list_margin_changes_nothing_but_speed():
         assert s.advance(0, 40000) == 40000          # up, in flight and landing again (new contacts)
         runs.append(s)
     a, b = runs
-    assert a.D[K.D_LIST_BUILDS] > 10 * b.D[K.D_LIST_BUILDS] > 0   # the narrow list was built again and again
+    assert a.D[K.D_LIST_CHECKS] > 100 and b.D[K.D_LIST_CHECKS] == 0   # the narrow list was looked at again and again
+    assert a.D[K.D_LIST_BUILDS] > b.D[K.D_LIST_BUILDS]    # and built again when a pair outside it had come close
     for name in ("pos", "vel", "omg", "amax", "th", "famax", "fth"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
 

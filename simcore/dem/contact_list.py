@@ -10,11 +10,14 @@ arrays the chains of four contacts run side by side (docs/MODELS.md, Cost).
 The list holds every pair of the neighbour list closer than d + margin (and every
 floor contact closer than d/2 + margin), touching or not, and stays fixed until
 the spheres have moved far enough that a pair outside it could touch
-(`valid`): then, as after every neighbour-list rebuild and after the first drift
-of every kernel call, it is built again.  Between builds nothing is added or dropped, so a
-step has no per-pair contact test; a listed pair that does not touch gets zero
-force and zero history from the same branch-free loop, which is exactly what the
-canonical history holds for a pair that does not touch.
+(`valid`).  Then the pairs outside it are measured (`revalidate`): if none is
+closer than d + margin/2 the list stays as it is, with that gap as the distance
+the spheres may move from here; otherwise, as after every neighbour-list rebuild
+and after the first drift of every kernel call, it is built again.  Between builds
+nothing is added or dropped, so a step has no per-pair contact test; a listed pair
+that does not touch gets zero force and zero history from the same branch-free
+loop, which is exactly what the canonical history holds for a pair that does not
+touch.
 
 The list is a cache of the canonical history, which stays where the rest of the
 code expects it (amax, th per neighbour-list entry; famax, fth per sphere for the
@@ -153,6 +156,45 @@ def build(kin, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci,
             _history_in(S, e, famax[i], fth[i])
             m += 1
     return m, mp
+
+
+@njit(cache=True, error_model="numpy")
+def revalidate(kin, nb, nbn, mp, m, ci, ck, yf, rad, d, lx, lz):
+    """The smallest gap, now, of the pairs of the neighbour list and the floor contacts
+    that the list does not hold (distance - d, height above the floor - d/2; +inf if it
+    holds them all); the reference positions of kin are set to the present ones.  If the
+    gap is positive the list, as it is, holds every contact until the spheres have moved
+    that far from here (`valid` with the gap as the margin): a pass over the neighbour
+    rows that writes nothing, instead of a build that writes every lane."""
+    n = kin.shape[0]
+    d2_min = math.inf
+    q = 0
+    for i in range(n):
+        xi = kin[i, K_POS]
+        yi = kin[i, K_POS + 1]
+        zi = kin[i, K_POS + 2]
+        for k in range(nbn[i]):
+            if q < mp and ci[q] == i and ck[q] == k:     # listed (lanes are in row order)
+                q += 1
+                continue
+            j = nb[i, k]
+            dx = nearest_image(xi - kin[j, K_POS], lx)
+            dy = yi - kin[j, K_POS + 1]
+            dz = nearest_image(zi - kin[j, K_POS + 2], lz)
+            r2 = dx * dx + dy * dy + dz * dz
+            d2_min = r2 if r2 < d2_min else d2_min
+        kin[i, K_REF] = xi
+        kin[i, K_REF + 1] = yi
+        kin[i, K_REF + 2] = zi
+    gap = math.sqrt(d2_min) - d
+    q = mp
+    for i in range(n):
+        if q < m and ci[q] == i:                          # a floor lane (in sphere order)
+            q += 1
+            continue
+        h = kin[i, K_POS + 1] - yf - rad
+        gap = h if h < gap else gap
+    return gap
 
 
 @njit(cache=True, error_model="numpy")

@@ -28,7 +28,7 @@ entry: n = +y, alpha = d/2 - (y - y_floor(t)), infinite mass.
 With friction the forces are evaluated over a contact list
 (simcore.dem.contact_list): the near pairs and floor contacts in structure-of-arrays
 blocks, built from amax/th/famax/fth after the first drift of every call, after
-every neighbour-list rebuild and when the spheres have moved too far for it,
+every neighbour-list rebuild and when a pair outside it has come close,
 and written back before returning, so that the two contact laws run as one
 vectorised loop; the spheres' state runs packed (kin, ft) inside the call.  The
 arrays above stay the state (what checkpoints, the census and the tests read).
@@ -57,8 +57,8 @@ P_LX, P_LZ, P_RC, P_REBUILD2, P_DT, P_AMP, P_OMEGA, P_TMOTION, P_OVERLAP_LIMIT, 
 NP = 20
 
 # indices into D
-D_MAX_ALPHA, D_MAX_I, D_MAX_J, D_REBUILDS, D_ERROR, D_ERR_I, D_ERR_J, D_ERR_STEP, D_LIST_BUILDS = range(9)
-ND = 9
+D_MAX_ALPHA, D_MAX_I, D_MAX_J, D_REBUILDS, D_ERROR, D_ERR_I, D_ERR_J, D_ERR_STEP, D_LIST_BUILDS, D_LIST_CHECKS = range(10)
+ND = 10
 ERR_NONE, ERR_OVERLAP, ERR_OVERFLOW, ERR_CONTACTS = 0, 1, 2, 3
 
 
@@ -383,8 +383,8 @@ def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, f
                        S, ci, cj, ck, kin, ft, P, D, step0, nsteps):
     """As advance_frictionless, with rotation and Walton's tangential law.  The
     contacts run from a contact list (simcore.dem.contact_list), built from amax/th
-    after the first drift, after every neighbour-list rebuild and whenever the
-    spheres have moved too far for it, and written back before returning; the
+    after the first drift, after every neighbour-list rebuild and whenever a pair
+    outside it has come close, and written back before returning; the
     spheres' state runs packed in kin and ft, copied back before returning."""
     if nsteps <= 0:
         return 0
@@ -407,6 +407,7 @@ def _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, kin, ft,
     maxd2, spread2, lowest = _kick_drift(kin, ft, ref, P, False, True)
     m = mp = -1             # no list yet
     yf_built = 0.0
+    reach = margin          # how far the spheres may move before the list must be looked at again
     for s in range(nsteps):
         t = (step0 + s + 1) * dt
         yf = floor_height(t, P[P_AMP], P[P_OMEGA], P[P_TMOTION])
@@ -416,15 +417,22 @@ def _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, kin, ft,
             if not _rebuild_lists(pos, ref, nb, nbn, amax, th, True, P, D, step0 + s + 1):
                 return s
             m = -1
-        elif m >= 0 and not C.valid(spread2, lowest, yf - yf_built, margin):
-            C.store(S, mp, m, ci, ck, amax, th, famax, fth)
-            m = -1
+        elif m >= 0 and not C.valid(spread2, lowest, yf - yf_built, reach):
+            # most of the time no pair outside the list has come close: keep the list and look
+            # again from here (a pass over the neighbour rows, far cheaper than a build)
+            reach = C.revalidate(kin, nb, nbn, mp, m, ci, ck, yf, P[P_R], P[P_D], P[P_LX], P[P_LZ])
+            yf_built = yf
+            D[D_LIST_CHECKS] += 1
+            if reach < 0.5 * margin:
+                C.store(S, mp, m, ci, ck, amax, th, famax, fth)
+                m = -1
         if m < 0:
             m, mp = _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, yf, P, D)
             if m < 0:
                 D[D_ERR_STEP] = step0 + s + 1
                 return s
             yf_built = yf
+            reach = margin
         _contact_forces(kin, ft, S, ci, cj, mp, m, yf, dt, P, D)
         if D[D_MAX_ALPHA] > limit:
             C.store(S, mp, m, ci, ck, amax, th, famax, fth)
