@@ -168,7 +168,9 @@ def revalidate(kin, nb, nbn, mp, m, ci, ck, yf, rad, d, lx, lz):
     rows that writes nothing, instead of a build that writes every lane."""
     n = kin.shape[0]
     d2_min = math.inf
+    h_min = math.inf
     q = 0
+    qf = mp
     for i in range(n):
         xi = kin[i, K_POS]
         yi = kin[i, K_POS + 1]
@@ -183,18 +185,16 @@ def revalidate(kin, nb, nbn, mp, m, ci, ck, yf, rad, d, lx, lz):
             dz = nearest_image(zi - kin[j, K_POS + 2], lz)
             r2 = dx * dx + dy * dy + dz * dz
             d2_min = r2 if r2 < d2_min else d2_min
+        if qf < m and ci[qf] == i:                        # a floor lane (in sphere order)
+            qf += 1
+        else:
+            h = yi - yf - rad
+            h_min = h if h < h_min else h_min
         kin[i, K_REF] = xi
         kin[i, K_REF + 1] = yi
         kin[i, K_REF + 2] = zi
     gap = math.sqrt(d2_min) - d
-    q = mp
-    for i in range(n):
-        if q < m and ci[q] == i:                          # a floor lane (in sphere order)
-            q += 1
-            continue
-        h = kin[i, K_POS + 1] - yf - rad
-        gap = h if h < gap else gap
-    return gap
+    return h_min if h_min < gap else gap
 
 
 @njit(cache=True, error_model="numpy")
