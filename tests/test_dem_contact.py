@@ -222,3 +222,32 @@ def test_oblique_spinning_impact_keeps_t_within_the_coulomb_limit():
             assert abs(t @ dx) <= 1e-12 * np.linalg.norm(t) * np.linalg.norm(dx) + 1e-300   # in the tangent plane
             slid += np.linalg.norm(t) >= mu * fn * (1 - 1e-9) and fn > 0
     assert touched > 10 and slid > 0
+
+
+def test_a_bed_spanning_many_list_blocks_feels_the_sum_of_its_pair_and_floor_forces():
+    """A squeezed crystal of 800 spheres: 4480 touching pairs and 80 floor contacts, so
+    the contact list spans five blocks (contact_list.BLOCK lanes each) and the floor lanes
+    share the last pair block.  The first force evaluation (no slip yet: no tangential
+    force) must put on every sphere the sum, over its pairs and the floor, of the
+    loading force K1 alpha along the line of centres, computed here pair by pair."""
+    from simcore.dem import contact_list
+    from simcore.packings import fcc_crystal
+    squeeze, nx, nz = 0.998, 8, 10
+    pos = fcc_crystal(nx, nz, 10) * squeeze        # every neighbour (12, 8 in the top and bottom layers) 0.002 d inside contact
+    lx, lz = nx * squeeze, nz * squeeze
+    s = small_sim(pos, mu=0.3, lx=lx, lz=lz, k1=1.0e5)
+    d, n = s.material.diameter, len(pos)
+    sep = pos[:, None, :] - pos[None, :, :]
+    sep[..., 0] -= lx * np.round(sep[..., 0] / lx)
+    sep[..., 2] -= lz * np.round(sep[..., 2] / lz)
+    r = np.linalg.norm(sep, axis=2)
+    touching = (r < 1.0) & ~np.eye(n, dtype=bool)
+    assert touching.sum() == 2 * 4480 and 4480 + 80 > 4 * contact_list.BLOCK
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = np.where(touching, 1.0e5 * (1.0 - r) * d / r, 0.0)[..., None] * sep   # on the row's sphere
+    expect = f.sum(axis=1)
+    alpha_floor = np.maximum(0.5 - pos[:, 1], 0.0) * d
+    assert np.count_nonzero(alpha_floor) == 80
+    expect[:, 1] += 1.0e5 * alpha_floor - s.mass * 9.81
+    assert np.abs(s.frc - expect).max() < 1e-10 * 1.0e5 * 0.002 * d     # rounding only (~1e-12 of a contact force)
+    assert np.abs(s.trq).max() == 0.0

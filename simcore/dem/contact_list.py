@@ -25,19 +25,25 @@ floor): `build` takes it from there, `store` writes it back.  Layout: the mp
 pair lanes row by row in neighbour-list order, then the floor lanes, m lanes in
 all; lane q is sphere ci[q] with partner cj[q] = nb[ci[q], ck[q]] (a floor lane
 has cj = ci and is known by q >= mp; unsigned indices: the compiler then drops
-its negative-index fix-ups).  A step
+its negative-index fix-ups).  A step (`forces`), block by block,
   1. gathers separation, relative velocity and summed spin of every lane
-     (`gather`; the periodic image of a pair is fixed at the build),
+     (`_gather_block`; the periodic image of a pair is fixed at the build),
   2. evaluates geometry, the Walton-Braun normal law and the regular case of
-     Walton's tangential law over each block (vectorised), then the general law
-     for the few touching contacts outside the regular case (`laws`),
-  3. adds forces and torques to the spheres in list order (`scatter`), so the
-     order of every sum is the order of the neighbour rows: a run does not depend
-     on when the list was built, nor on how it is split into calls.
+     Walton's tangential law over the block (vectorised, `_laws_block`), then the
+     general law for the few touching contacts outside the regular case
+     (`_laws_general`),
+  3. adds the block's forces and torques to the spheres in list order (the floor
+     lanes follow the last pair lane), so the order of every sum is the order of
+     the neighbour rows: a run does not depend on when the list was built, nor on
+     how it is split into calls.
 
-Lane c lives in block c // BLOCK at offset c % BLOCK of one flat array; the rows of
-a block are at compile-time constant offsets (multiples of ROW), which is what
-lets the compiler prove them apart without runtime alias checks.
+Lane c lives in block c // BLOCK at offset c % BLOCK.  What a lane keeps from step to
+step (contact distance, periodic image, history: KEPT rows) is in the flat array S;
+what only a step needs (its inputs, forces, overlap: TEMP rows) is in W, one block
+that every block reuses, so those rows stay in the L2 cache instead of streaming
+to and from DRAM on large beds.  Within S's blocks and W the rows are at
+compile-time constant offsets (multiples of ROW), which is what lets the compiler
+prove them apart without runtime alias checks.
 """
 import math
 
@@ -50,12 +56,14 @@ from .laws import walton_tangential_irregular, walton_tangential_regular
 BLOCK = 1024            # lanes per block
 ROW = BLOCK + 8         # a row of a block, padded by one cache line: rows 8 KiB apart would all
                         # fall into the same cache sets and alias in the store buffer (2x slower)
+KEPT, TEMP = 10, 17
+# rows of a block of S, kept from step to step ...
+(C_REACH, C_SX, C_SZ,                                           # contact distance, periodic image shift
+ C_AM, C_TX, C_TY, C_TZ, C_TMAG, C_TSTAR, C_TFLAG) = (k * ROW for k in range(KEPT))   # history
+# ... and rows of the working block W, which only a step needs
 (C_DX, C_DY, C_DZ, C_DVX, C_DVY, C_DVZ, C_WX, C_WY, C_WZ,       # inputs of the step
- C_REACH, C_SX, C_SZ,                                           # contact distance, periodic image shift
- C_AM, C_TX, C_TY, C_TZ, C_TMAG, C_TSTAR, C_TFLAG,              # history
- C_FX, C_FY, C_FZ, C_CX, C_CY, C_CZ, C_ALPHA, C_REG) = (k * ROW for k in range(27))
-ROWS = 27
-WIDTH = ROWS * ROW      # a block in the flat storage array
+ C_FX, C_FY, C_FZ, C_CX, C_CY, C_CZ, C_ALPHA, C_REG) = (k * ROW for k in range(TEMP))
+WIDTH = KEPT * ROW      # a block in the flat storage array S
 HISTORY = 6             # rows C_TX .. C_TFLAG: a tangential history record (laws.TH), in its order
 
 
@@ -64,7 +72,10 @@ F_FRC, F_TRQ = 0, 3                         # columns of `ft`
 
 
 def allocate(n, max_lanes_per_sphere):
-    """Contact-list storage for n spheres: (S, ci, cj, ck, kin, ft).
+    """Contact-list storage for n spheres: (S, ci, cj, ck, kin, ft, W).
+
+    S holds the rows every lane keeps (KEPT of them per block), W the rows of one
+    block that only a step needs (TEMP of them).
 
     kin (n, 12) and ft (n, 8) are the kernel's packed copies of the spheres'
     state: position, velocity, spin and position at the last build of the list
@@ -75,7 +86,7 @@ def allocate(n, max_lanes_per_sphere):
     blocks = lanes // BLOCK + 1
     return (np.zeros(blocks * WIDTH), np.zeros(lanes, dtype=np.uint32),
             np.zeros(lanes, dtype=np.uint32), np.zeros(lanes, dtype=np.int32),
-            np.zeros((n, 12)), np.zeros((n, 8)))
+            np.zeros((n, 12)), np.zeros((n, 8)), np.zeros(TEMP * ROW))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -220,42 +231,39 @@ def valid(spread2, lowest_dy, yf_change, margin):
 
 
 @njit(cache=True, error_model="numpy")
-def gather(S, mp, m, ci, cj, kin, yf):
-    """Step 1: separation i - j (the floor: straight down to it), v_i - v_j, w_i + w_j
-    of the mp pair lanes and the floor lanes after them."""
-    # the pairs block by block: rows at constant offsets from the block and a loop index
-    # from 0 made this loop 1.6x faster than indexing through _base
-    for b in range((mp + BLOCK - 1) // BLOCK):
-        B = S[b * WIDTH:(b + 1) * WIDTH]
-        q0 = b * BLOCK
-        for c in range(min(BLOCK, mp - q0)):
-            i = ci[q0 + c]
-            j = cj[q0 + c]
-            B[C_DX + c] = (kin[i, 0] - kin[j, 0]) + B[C_SX + c]
-            B[C_DY + c] = kin[i, 1] - kin[j, 1]
-            B[C_DZ + c] = (kin[i, 2] - kin[j, 2]) + B[C_SZ + c]
-            B[C_DVX + c] = kin[i, 3] - kin[j, 3]
-            B[C_DVY + c] = kin[i, 4] - kin[j, 4]
-            B[C_DVZ + c] = kin[i, 5] - kin[j, 5]
-            B[C_WX + c] = kin[i, 6] + kin[j, 6]
-            B[C_WY + c] = kin[i, 7] + kin[j, 7]
-            B[C_WZ + c] = kin[i, 8] + kin[j, 8]
-    for q in range(mp, m):  # the floor: infinite mass, at rest in the tangent plane, no spin
-        e = _base(q)
-        i = ci[q]
-        S[e + C_DX] = 0.0
-        S[e + C_DY] = kin[i, 1] - yf
-        S[e + C_DZ] = 0.0
-        S[e + C_DVX] = kin[i, 3]
-        S[e + C_DVY] = kin[i, 4]
-        S[e + C_DVZ] = kin[i, 5]
-        S[e + C_WX] = kin[i, 6]
-        S[e + C_WY] = kin[i, 7]
-        S[e + C_WZ] = kin[i, 8]
+def _gather_block(B, H, q0, npair, mb, ci, cj, kin, yf):
+    """Step 1 for the lanes q0 .. q0 + mb of one block (its step rows B, its kept rows H),
+    whose first npair are pairs: separation i - j (the floor: straight down to it),
+    v_i - v_j, w_i + w_j.  Rows at
+    constant offsets from the block and a loop index from 0 made this loop 1.6x faster
+    than indexing through _base."""
+    for c in range(npair):
+        i = ci[q0 + c]
+        j = cj[q0 + c]
+        B[C_DX + c] = (kin[i, 0] - kin[j, 0]) + H[C_SX + c]
+        B[C_DY + c] = kin[i, 1] - kin[j, 1]
+        B[C_DZ + c] = (kin[i, 2] - kin[j, 2]) + H[C_SZ + c]
+        B[C_DVX + c] = kin[i, 3] - kin[j, 3]
+        B[C_DVY + c] = kin[i, 4] - kin[j, 4]
+        B[C_DVZ + c] = kin[i, 5] - kin[j, 5]
+        B[C_WX + c] = kin[i, 6] + kin[j, 6]
+        B[C_WY + c] = kin[i, 7] + kin[j, 7]
+        B[C_WZ + c] = kin[i, 8] + kin[j, 8]
+    for c in range(npair, mb):  # the floor: infinite mass, at rest in the tangent plane, no spin
+        i = ci[q0 + c]
+        B[C_DX + c] = 0.0
+        B[C_DY + c] = kin[i, 1] - yf
+        B[C_DZ + c] = 0.0
+        B[C_DVX + c] = kin[i, 3]
+        B[C_DVY + c] = kin[i, 4]
+        B[C_DVZ + c] = kin[i, 5]
+        B[C_WX + c] = kin[i, 6]
+        B[C_WY + c] = kin[i, 7]
+        B[C_WZ + c] = kin[i, 8]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _normal_and_slip(B, c, rad, k1, k2, slip_dt):
+def _normal_and_slip(B, H, c, rad, k1, k2, slip_dt):
     """Unit normal (j to i), overlap, Walton-Braun force, new alpha_max and the
     tangential slip increment (v_i - v_j - R (w_i + w_j) x n) dt of lane c."""
     dx = B[C_DX + c]
@@ -266,9 +274,9 @@ def _normal_and_slip(B, c, rad, k1, k2, slip_dt):
     nx = dx * inv_r
     ny = dy * inv_r
     nz = dz * inv_r
-    alpha = B[C_REACH + c] - r
+    alpha = H[C_REACH + c] - r
     # F = max(0, min(K1 alpha, K2 (alpha - alpha0))), alpha_max = max(alpha_max, alpha)
-    am = B[C_AM + c]
+    am = H[C_AM + c]
     fn = k1 * alpha
     fu = k2 * alpha - (k2 - k1) * am
     fn = fn if fn < fu else fu
@@ -295,77 +303,79 @@ def _force_and_torque(B, c, fn, nx, ny, nz, tx, ty, tz, rad):
 
 
 @njit(cache=True, error_model="numpy")
-def _laws_block(B, mb, rad, k1, k2, k0, mu, slip_dt):
-    """Step 2 over the first mb lanes of one block, without a branch (vectorised).
+def _laws_block(B, H, mb, rad, k1, k2, k0, mu, slip_dt):
+    """Step 2 over the first mb lanes of one block (step rows B, kept rows H), without
+    a branch (vectorised).
     A lane that does not touch (alpha <= 0) gets zero force and zero history.
     Touching lanes outside the regular case of the tangential law keep their old
     history and are marked (C_REG = 0) for `_laws_general`."""
     for c in range(mb):
-        nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, c, rad, k1, k2, slip_dt)
-        otx = B[C_TX + c]
-        oty = B[C_TY + c]
-        otz = B[C_TZ + c]
-        otm = B[C_TMAG + c]
-        ots = B[C_TSTAR + c]
-        ofl = B[C_TFLAG + c]
+        nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, H, c, rad, k1, k2, slip_dt)
+        otx = H[C_TX + c]
+        oty = H[C_TY + c]
+        otz = H[C_TZ + c]
+        otm = H[C_TMAG + c]
+        ots = H[C_TSTAR + c]
+        ofl = H[C_TFLAG + c]
         tx, ty, tz, tm, ts, fl, sl, reg = walton_tangential_regular(
             otx, oty, otz, otm, ots, ofl, fn, nx, ny, nz, sx, sy, sz, mu, k0)
         touching = alpha > 0.0
         tx = (tx if reg else otx) if touching else 0.0
         ty = (ty if reg else oty) if touching else 0.0
         tz = (tz if reg else otz) if touching else 0.0
-        B[C_TX + c] = tx
-        B[C_TY + c] = ty
-        B[C_TZ + c] = tz
-        B[C_TMAG + c] = (tm if reg else otm) if touching else 0.0
-        B[C_TSTAR + c] = (ts if reg else ots) if touching else 0.0
-        B[C_TFLAG + c] = (fl if reg else ofl) if touching else 0.0
+        H[C_TX + c] = tx
+        H[C_TY + c] = ty
+        H[C_TZ + c] = tz
+        H[C_TMAG + c] = (tm if reg else otm) if touching else 0.0
+        H[C_TSTAR + c] = (ts if reg else ots) if touching else 0.0
+        H[C_TFLAG + c] = (fl if reg else ofl) if touching else 0.0
         B[C_REG + c] = 1.0 if reg or not touching else 0.0
-        B[C_AM + c] = am if touching else 0.0
+        H[C_AM + c] = am if touching else 0.0
         B[C_ALPHA + c] = alpha
         _force_and_torque(B, c, fn, nx, ny, nz, tx, ty, tz, rad)
 
 
 @njit(cache=True, error_model="numpy")
-def _laws_general(B, mb, rad, k1, k2, k0, mu, slip_dt):
+def _laws_general(B, H, mb, rad, k1, k2, k0, mu, slip_dt):
     """Step 2, second part: the general tangential law where the regular case did not apply."""
     for c in range(mb):
         if B[C_REG + c] == 0.0:
-            nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, c, rad, k1, k2, slip_dt)
+            nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, H, c, rad, k1, k2, slip_dt)
             tx, ty, tz, tm, ts, fl, sl = walton_tangential_irregular(
-                B[C_TX + c], B[C_TY + c], B[C_TZ + c], B[C_TMAG + c], B[C_TSTAR + c], B[C_TFLAG + c],
+                H[C_TX + c], H[C_TY + c], H[C_TZ + c], H[C_TMAG + c], H[C_TSTAR + c], H[C_TFLAG + c],
                 fn, nx, ny, nz, sx, sy, sz, mu, k0)
-            B[C_TX + c] = tx
-            B[C_TY + c] = ty
-            B[C_TZ + c] = tz
-            B[C_TMAG + c] = tm
-            B[C_TSTAR + c] = ts
-            B[C_TFLAG + c] = fl
+            H[C_TX + c] = tx
+            H[C_TY + c] = ty
+            H[C_TZ + c] = tz
+            H[C_TMAG + c] = tm
+            H[C_TSTAR + c] = ts
+            H[C_TFLAG + c] = fl
             _force_and_torque(B, c, fn, nx, ny, nz, tx, ty, tz, rad)
 
 
 @njit(cache=True, error_model="numpy")
-def laws(S, m, slip_dt, rad, k1, k2, k0, mu):
-    """Step 2 over all lanes."""
-    for b in range((m + BLOCK - 1) // BLOCK):
-        mb = min(BLOCK, m - b * BLOCK)
-        block = S[b * WIDTH:(b + 1) * WIDTH]
-        _laws_block(block, mb, rad, k1, k2, k0, mu, slip_dt)
-        _laws_general(block, mb, rad, k1, k2, k0, mu, slip_dt)
-
-
-@njit(cache=True, error_model="numpy")
-def scatter(S, mp, m, ci, cj, ft, worst):
-    """Step 3: add every lane's force and torque to its spheres (ft), the pair lanes in
-    list order (the order of the neighbour rows), then the floor lanes; a lane that
-    does not touch adds exact zeros.  So the order of the sums is the order of the
-    rows, whatever lanes the list holds and however a run is split into calls.
-    Returns the lane with the largest overlap if that exceeds `worst`, else -1."""
+def forces(S, W, mp, m, ci, cj, kin, ft, yf, slip_dt, rad, k1, k2, k0, mu, worst):
+    """Steps 1-3, one block at a time: its lanes gathered into W, both laws evaluated
+    (reading and writing the history in S), its forces added to the spheres.  Each
+    block's step rows are written and read again while they are in the L2 cache, and
+    of S only the kept rows are read and the history written (in three passes over
+    the whole list, all 27 rows streamed to and from DRAM on large beds).
+    The sums go in list order, the pair lanes and then the floor lanes after them
+    (from the block of the last pairs on): a lane that does not touch adds exact
+    zeros, so the order of the sums is the order of the rows, whatever lanes the list
+    holds and however a run is split into calls.  Returns the lane with the largest
+    overlap and that overlap if it exceeds `worst`, else (-1, worst)."""
     q_worst = -1
-    for b in range((mp + BLOCK - 1) // BLOCK):
-        B = S[b * WIDTH:(b + 1) * WIDTH]
+    B = W
+    for b in range((m + BLOCK - 1) // BLOCK):
+        H = S[b * WIDTH:(b + 1) * WIDTH]
         q0 = b * BLOCK
-        for c in range(min(BLOCK, mp - q0)):
+        mb = min(BLOCK, m - q0)
+        npair = max(0, min(mb, mp - q0))
+        _gather_block(B, H, q0, npair, mb, ci, cj, kin, yf)
+        _laws_block(B, H, mb, rad, k1, k2, k0, mu, slip_dt)
+        _laws_general(B, H, mb, rad, k1, k2, k0, mu, slip_dt)
+        for c in range(npair):
             i = ci[q0 + c]
             j = cj[q0 + c]
             fx = B[C_FX + c]
@@ -389,22 +399,15 @@ def scatter(S, mp, m, ci, cj, ft, worst):
             if B[C_ALPHA + c] > worst:
                 worst = B[C_ALPHA + c]
                 q_worst = q0 + c
-    for q in range(mp, m):
-        e = _base(q)
-        i = ci[q]
-        ft[i, 0] += S[e + C_FX]
-        ft[i, 1] += S[e + C_FY]
-        ft[i, 2] += S[e + C_FZ]
-        ft[i, 3] -= S[e + C_CX]
-        ft[i, 4] -= S[e + C_CY]
-        ft[i, 5] -= S[e + C_CZ]
-        if S[e + C_ALPHA] > worst:
-            worst = S[e + C_ALPHA]
-            q_worst = q
-    return q_worst
-
-
-@njit(cache=True, error_model="numpy")
-def overlap(S, q):
-    """The overlap alpha of lane q."""
-    return S[_base(q) + C_ALPHA]
+        for c in range(npair, mb):     # floor lanes: after every pair lane
+            i = ci[q0 + c]
+            ft[i, 0] += B[C_FX + c]
+            ft[i, 1] += B[C_FY + c]
+            ft[i, 2] += B[C_FZ + c]
+            ft[i, 3] -= B[C_CX + c]
+            ft[i, 4] -= B[C_CY + c]
+            ft[i, 5] -= B[C_CZ + c]
+            if B[C_ALPHA + c] > worst:
+                worst = B[C_ALPHA + c]
+                q_worst = q0 + c
+    return q_worst, worst

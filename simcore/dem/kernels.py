@@ -222,14 +222,13 @@ def _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, yf, P, D)
 
 
 @njit(cache=True, error_model="numpy")
-def _contact_forces(kin, ft, S, ci, cj, mp, m, yf, slip_dt, P, D):
+def _contact_forces(kin, ft, S, W, ci, cj, mp, m, yf, slip_dt, P, D):
     """Add the force and torque of every listed contact to ft (steps 1-3 of
     simcore.dem.contact_list); the largest overlap seen goes into D."""
-    C.gather(S, mp, m, ci, cj, kin, yf)
-    C.laws(S, m, slip_dt, P[P_R], P[P_K1], P[P_K2], P[P_K0], P[P_MU])
-    q = C.scatter(S, mp, m, ci, cj, ft, D[D_MAX_ALPHA])
+    q, alpha = C.forces(S, W, mp, m, ci, cj, kin, ft, yf, slip_dt, P[P_R], P[P_K1], P[P_K2], P[P_K0], P[P_MU],
+                        D[D_MAX_ALPHA])
     if q >= 0:
-        _overlap_seen(D, C.overlap(S, q), ci[q], cj[q] if q < mp else -1)
+        _overlap_seen(D, alpha, ci[q], cj[q] if q < mp else -1)
 
 
 @njit(cache=True, error_model="numpy")
@@ -312,13 +311,13 @@ def _kick_drift(kin, ft, ref, P, close, open_next):
 
 @njit(cache=True, error_model="numpy")
 def initial_forces_frictional(pos, vel, omg, frc, trq, nb, nbn, amax, th, famax, fth,
-                              S, ci, cj, ck, kin, ft, yf, P, D):
+                              S, ci, cj, ck, kin, ft, W, yf, P, D):
     _set_gravity(frc, P[P_M] * P[P_G])
     trq[:, :] = 0.0
     _pack(pos, vel, omg, frc, trq, kin, ft)
     m, mp = _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, yf, P, D)
     if m >= 0:
-        _contact_forces(kin, ft, S, ci, cj, mp, m, yf, 0.0, P, D)
+        _contact_forces(kin, ft, S, W, ci, cj, mp, m, yf, 0.0, P, D)
         C.store(S, mp, m, ci, ck, amax, th, famax, fth)
         _unpack(kin, ft, pos, vel, omg, frc, trq)
 
@@ -380,7 +379,7 @@ def advance_frictionless(pos, vel, frc, ref, nb, nbn, amax, famax, P, D, step0, 
 
 @njit(cache=True, error_model="numpy")
 def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, fth,
-                       S, ci, cj, ck, kin, ft, P, D, step0, nsteps):
+                       S, ci, cj, ck, kin, ft, W, P, D, step0, nsteps):
     """As advance_frictionless, with rotation and Walton's tangential law.  The
     contacts run from a contact list (simcore.dem.contact_list), built from amax/th
     after the first drift, after every neighbour-list rebuild and whenever a pair
@@ -389,14 +388,14 @@ def advance_frictional(pos, vel, omg, frc, trq, ref, nb, nbn, amax, th, famax, f
     if nsteps <= 0:
         return 0
     _pack(pos, vel, omg, frc, trq, kin, ft)
-    done = _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, kin, ft,
+    done = _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, kin, ft, W,
                            P, D, step0, nsteps)
     _unpack(kin, ft, pos, vel, omg, frc, trq)
     return done
 
 
 @njit(cache=True, error_model="numpy")
-def _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, kin, ft,
+def _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, kin, ft, W,
                     P, D, step0, nsteps):
     dt = P[P_DT]
     lim2 = P[P_REBUILD2]
@@ -433,7 +432,7 @@ def _advance_packed(ref, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, kin, ft,
                 return s
             yf_built = yf
             reach = margin
-        _contact_forces(kin, ft, S, ci, cj, mp, m, yf, dt, P, D)
+        _contact_forces(kin, ft, S, W, ci, cj, mp, m, yf, dt, P, D)
         if D[D_MAX_ALPHA] > limit:
             C.store(S, mp, m, ci, ck, amax, th, famax, fth)
             D[D_ERROR] = ERR_OVERLAP
