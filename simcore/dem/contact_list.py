@@ -234,9 +234,8 @@ def valid(spread2, lowest_dy, yf_change, margin):
 def _gather_block(B, H, q0, npair, mb, ci, cj, kin, yf):
     """Step 1 for the lanes q0 .. q0 + mb of one block (its step rows B, its kept rows H),
     whose first npair are pairs: separation i - j (the floor: straight down to it),
-    v_i - v_j, w_i + w_j.  Rows at
-    constant offsets from the block and a loop index from 0 made this loop 1.6x faster
-    than indexing through _base."""
+    v_i - v_j, w_i + w_j.  Rows at constant offsets from the block and a loop index
+    from 0 made this loop 1.6x faster than indexing through _base."""
     for c in range(npair):
         i = ci[q0 + c]
         j = cj[q0 + c]
@@ -354,19 +353,18 @@ def _laws_general(B, H, mb, rad, k1, k2, k0, mu, slip_dt):
 
 
 @njit(cache=True, error_model="numpy")
-def forces(S, W, mp, m, ci, cj, kin, ft, yf, slip_dt, rad, k1, k2, k0, mu, worst):
-    """Steps 1-3, one block at a time: its lanes gathered into W, both laws evaluated
-    (reading and writing the history in S), its forces added to the spheres.  Each
-    block's step rows are written and read again while they are in the L2 cache, and
-    of S only the kept rows are read and the history written (in three passes over
-    the whole list, all 27 rows streamed to and from DRAM on large beds).
-    The sums go in list order, the pair lanes and then the floor lanes after them
-    (from the block of the last pairs on): a lane that does not touch adds exact
+def forces(S, B, mp, m, ci, cj, kin, ft, yf, slip_dt, rad, k1, k2, k0, mu, worst):
+    """Steps 1-3, one block at a time: its lanes gathered into the working block B (W of
+    `allocate`), both laws evaluated (reading and writing the history in S), its forces
+    added to the spheres.  Each block's step rows are written and read again while they
+    are in the L2 cache, and of S only the kept rows are read and the history written
+    (in three passes over the whole list, all 27 rows streamed to and from DRAM on
+    large beds).  The sums go in list order, the pair lanes and then the floor lanes after
+    them (from the block of the last pairs on): a lane that does not touch adds exact
     zeros, so the order of the sums is the order of the rows, whatever lanes the list
     holds and however a run is split into calls.  Returns the lane with the largest
     overlap and that overlap if it exceeds `worst`, else (-1, worst)."""
     q_worst = -1
-    B = W
     for b in range((m + BLOCK - 1) // BLOCK):
         H = S[b * WIDTH:(b + 1) * WIDTH]
         q0 = b * BLOCK
