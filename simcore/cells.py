@@ -201,38 +201,103 @@ def find_pairs(pos, lx, lz, rc, capacity=32):
 # ---------------------------------------------------------------------------
 # Neighbour rows: a Verlet list for moves of one sphere at a time (MC).
 #
-# Row i is a run of 3-vectors in `img` from start[i]: first the sphere's own
-# position, then its reference position (where it was when its row was last
-# made), then the periodic images of its `deg[i]` listed neighbours in the frame
-# of sphere i (image = position + (shx, 0, shz), shifts 0 or +-L), up to a
-# capacity start[i+1] - start[i].  A trial move of i reads its row and nothing
-# else.  The rows hold copies: when a sphere moves, the entries for it in its
-# neighbours' rows are rewritten through `rev` (the entry of the same pair seen
-# from the other end).  `nbr` names the sphere of each entry.
+# The rows are one array of 16-byte entries, row i from start[i].  Its first
+# ROW_HEAD entries are 64 bytes of float64, read through `hd` from 2 start[i]: the
+# sphere's position (x, y, z), then its reference position (where it was when its
+# row was last made), then two spare.  Then come its `deg[i]` listed neighbours,
+# up to a capacity start[i+1] - start[i].  A neighbour entry e holds the
+# partner's periodic image in the frame of sphere i, image = position +
+# (shx, 0, shz) with shifts 0 or +-L, as three float32 (`ent[e, :3]`), and one
+# int32 (`meta[e, 3]`, packed by `ent_meta`): the entry of the same pair seen
+# from the other end (`rev`) and the codes of the two shifts.  `nbr[e]` (its own
+# array, read only off the hot path) names the partner.
 #
-# Exactness.  Invariant: a pair that is not listed has references more than
-# 1 + skin apart, and every sphere and every trial position stays within skin/2
-# of its own reference.  Then an unlisted pair is more than 1 apart.  A trial
-# that would leave its sphere's skin ball first re-references that one sphere
-# (`rereference`): its pairs leave their partners' rows, its reference becomes
-# its position, and every sphere whose reference lies within 1 + skin of it (a
-# cell grid of the references finds them) is listed at both ends.  So the rows
-# follow the bed sphere by sphere, at the cost of one local search per sphere
-# that has drifted skin/2, never a rebuild of the whole list; a full build
-# happens only when a row runs out of room or the caller wants a smaller skin.
-# The rows need the box to be at least 3 (1 + skin) wide, so that a sphere sees
-# at most one image of any other within reach (`neighbour_rows_fit`).
+# A trial move of i reads its row and nothing else.  The rows hold copies: when a
+# sphere moves, its image in each neighbour's row is rewritten through `rev`,
+# which the moving sphere's own row (just read by the trial) holds.  Why float32
+# and the packing: a trial reads, and an accepted move writes, half the bytes of
+# float64 copies with separate shift and back-reference arrays, and the rows of
+# 55 296 spheres built at delta = 0.1 take 22 MB (and 5.5 MB of `nbr`) instead of
+# 61 MB (docs/MODELS.md, MC cost).
+#
+# Exactness of the float32 copies.  A copy s of the float64 image v (what the
+# float64 rows held, v = position + shift) differs from it by at most
+# 2^-24 |v| <= 2^-24 M per coordinate, with M a bound on every coordinate.  So
+# a squared distance computed from the copies that is more than
+# `near_contact_band(M)` from 1 (computed in float32, from the trial position
+# rounded to float32) decides the overlap as v would; one inside the band is
+# recomputed from the partner's float64 position and the shift, the
+# arithmetic of the float64 rows.  Every decision is that of float64 copies.
+#
+# Exactness of the list.  Invariant: a pair that is not listed has references
+# more than 1 + skin apart, and every sphere and every trial position stays
+# within skin/2 of its own reference.  Then an unlisted pair is more than 1
+# apart.  A trial that would leave its sphere's skin ball first re-references
+# that one sphere (`rereference`): its pairs leave their partners' rows, its
+# reference becomes its position, and every sphere whose reference lies within
+# 1 + skin of it (a cell grid of the references finds them) is listed at both
+# ends.  So the rows follow the bed sphere by sphere, at the cost of one local
+# search per sphere that has drifted skin/2, never a rebuild of the whole list;
+# a full build happens only when a row runs out of room or the caller wants a
+# smaller skin.  The rows need the box to be at least 3 (1 + skin) wide, so that
+# a sphere sees at most one image of any other within reach
+# (`neighbour_rows_fit`); then every shift is -L, 0 or +L.
 #
 # Rows are nearest first when built (a trial move that overlaps usually
 # overlaps a touching neighbour); pairs added later go to the end.
 
-ROW_HEAD = 2      # entries before the neighbours: current position, reference position
+ROW_HEAD = 4      # 16-byte entries before the neighbours: position and reference, float64
 ROW_SLACK = 6     # free entries per row for pairs made by re-referencing
 REF_CELL_CAPACITY = 64
+REV_SHIFT = 4     # meta = rev << 4 | (x shift code) << 2 | (z shift code), codes 0, 1, 2 for -L, 0, +L
+MAX_ENTRIES = 1 << 27
+PREFETCH_LINES = 4   # cache lines of a row asked for ahead: its head and its nearest ~12 neighbours
 
 
 def neighbour_rows_fit(lx, lz, skin):
     return lx >= 3.0 * (1.0 + skin) and lz >= 3.0 * (1.0 + skin)
+
+
+@njit(cache=True, inline="always")
+def near_contact_band(m):
+    """Half-width of the band around 1 in which a squared distance computed in float32
+    from float32 copies of coordinates bounded by m in size does not decide an overlap
+    (see above).  With e = 2^-24 m and u = 2^-24: the copy and the float32 trial point
+    are each within e of the float64 values per coordinate, which moves a squared
+    distance near 1 by at most 4 sqrt(3) e + 12 e^2; the float32 arithmetic adds at
+    most 5 u, rounding the bounds 1 -+ band to float32 2 u more.  8 e + 8 u + 1e-12
+    covers that and the float64 rounding of the reference value."""
+    return 8.0 * 5.9604644775390625e-08 * (m + 1.0) + 1e-12
+
+
+@njit(cache=True, inline="always")
+def shift_code(s):
+    """0, 1, 2 for a shift of -L, 0, +L."""
+    if s > 0.0:
+        return 2
+    if s < 0.0:
+        return 0
+    return 1
+
+
+@njit(cache=True, inline="always")
+def ent_meta(rev, sx, sz):
+    return (rev << REV_SHIFT) | (shift_code(sx) << 2) | shift_code(sz)
+
+
+@njit(cache=True, inline="always")
+def meta_rev(m):
+    return m >> REV_SHIFT
+
+
+@njit(cache=True, inline="always")
+def meta_shift_x(m, lx):
+    return (((m >> 2) & 3) - 1) * lx
+
+
+@njit(cache=True, inline="always")
+def meta_shift_z(m, lz):
+    return ((m & 3) - 1) * lz
 
 
 @njit(cache=True)
@@ -307,20 +372,23 @@ def _candidates(pos, geom, count, members, cell_of, rc, half):
 
 
 def _row_storage(e_total):
-    """img (e_total, 3), shx, shz (float64) and nbr, rev (int32), views of one numpy
-    allocation.  Why: a trial reads a random row and an accepted move writes ~13 more,
-    so on large beds nearly every access missed the TLB with 4 KiB pages (55 296
-    spheres: 55 MB of rows).  numpy's allocator asks the kernel for transparent huge
-    pages for blocks of 4 MiB and more (madvise), which one block for all five arrays
-    reaches from about 4000 spheres on (48 B per entry, ~21 entries per sphere);
-    numba's allocator, which built them before, does not (docs/MODELS.md, MC cost)."""
-    buf = np.empty(48 * e_total, dtype=np.uint8)
-    img = buf[:24 * e_total].view(np.float64).reshape(e_total, 3)
-    shx = buf[24 * e_total:32 * e_total].view(np.float64)
-    shz = buf[32 * e_total:40 * e_total].view(np.float64)
-    nbr = buf[40 * e_total:44 * e_total].view(np.int32)
-    rev = buf[44 * e_total:].view(np.int32)
-    return img, nbr, rev, shx, shz
+    """hd (float64, 2 per entry), ent (float32, e_total x 4) and meta (int32, e_total x 4):
+    three views of one numpy allocation of 16-byte entries starting on a cache line; and
+    nbr (int32).  Why one numpy allocation: a trial reads a random row and an accepted
+    move writes ~13 more, so on large beds nearly every access missed the TLB with 4 KiB
+    pages.  numpy's allocator asks the kernel for transparent huge pages for blocks of
+    4 MiB and more (madvise), which the rows reach from about 10 000 spheres on (16 B per
+    entry, ~25 entries per sphere); numba's allocator does not (docs/MODELS.md, MC cost)."""
+    if e_total >= MAX_ENTRIES:
+        raise ValueError(f"neighbour rows: {e_total} entries are more than the {MAX_ENTRIES} a back reference can name")
+    buf = np.empty(16 * e_total + 64, dtype=np.uint8)
+    off = (-buf.ctypes.data) % 64
+    raw = buf[off:off + 16 * e_total]
+    hd = raw.view(np.float64)
+    ent = raw.view(np.float32).reshape(e_total, 4)
+    meta = raw.view(np.int32).reshape(e_total, 4)
+    nbr = np.empty(e_total, dtype=np.int32)
+    return hd, ent, meta, nbr
 
 
 @njit(cache=True)
@@ -330,21 +398,27 @@ def _row_starts(nb_count, slack, start):
         start[i + 1] = start[i] + ROW_HEAD + nb_count[i] + slack
 
 
+@njit(cache=True, inline="always")
+def _set_entry(e, j, x, y, z, meta_e, ent, meta, nbr):
+    """Entry e: partner j at image (x, y, z) (float64, stored as float32)."""
+    ent[e, 0] = x
+    ent[e, 1] = y
+    ent[e, 2] = z
+    meta[e, 3] = meta_e
+    nbr[e] = j
+
+
 @njit(cache=True)
-def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, img, nbr, rev, shx, shz):
+def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, hd, ent, meta, nbr):
     n = pos.shape[0]
-    img[:] = 0.0
+    ent[:] = 0.0
     nbr[:] = -1
-    rev[:] = -1
-    shx[:] = 0.0
-    shz[:] = 0.0
     for i in range(n):
         b = start[i]
-        for h in range(ROW_HEAD):
-            img[b + h, 0] = pos[i, 0]
-            img[b + h, 1] = pos[i, 1]
-            img[b + h, 2] = pos[i, 2]
-            nbr[b + h] = i
+        h = 2 * b
+        for a in range(3):
+            hd[h + a] = pos[i, a]
+            hd[h + 3 + a] = pos[i, a]
         o = offsets[i]
         m = nb_count[i]
         deg[i] = m
@@ -366,27 +440,24 @@ def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, st
             cand_sz[o + p + 1] = sz
         for q in range(m):
             src = o + q
-            e = b + ROW_HEAD + q
             j = cand_j[src]
-            nbr[e] = j
-            shx[e] = cand_sx[src]
-            shz[e] = cand_sz[src]
-            img[e, 0] = pos[j, 0] + cand_sx[src]
-            img[e, 1] = pos[j, 1]
-            img[e, 2] = pos[j, 2] + cand_sz[src]
+            sx = cand_sx[src]
+            sz = cand_sz[src]
+            _set_entry(b + ROW_HEAD + q, j, pos[j, 0] + sx, pos[j, 1], pos[j, 2] + sz, ent_meta(0, sx, sz),
+                       ent, meta, nbr)
     for i in range(n):
         for e in range(start[i] + ROW_HEAD, start[i] + ROW_HEAD + deg[i]):
             j = nbr[e]
             for f in range(start[j] + ROW_HEAD, start[j] + ROW_HEAD + deg[j]):
                 if nbr[f] == i:
-                    rev[e] = f
+                    meta[e, 3] |= f << REV_SHIFT
                     break
 
 
 def build_neighbour_rows(pos, lx, lz, skin):
     """Neighbour rows of the laterally wrapped unit spheres `pos`, list radius 1 + skin:
-    (start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of), the last
-    five the cell grid of the references (`grid` its geometry).  The box must satisfy
+    (start, deg, hd, ent, meta, nbr, grid, count, members, slot, cell_of), the last five
+    the cell grid of the references (`grid` its geometry).  The box must satisfy
     neighbour_rows_fit."""
     n = pos.shape[0]
     rc = 1.0 + skin
@@ -404,52 +475,56 @@ def build_neighbour_rows(pos, lx, lz, skin):
     start = np.empty(n + 1, dtype=np.int32)
     deg = np.empty(n, dtype=np.int32)
     _row_starts(nb_count, ROW_SLACK, start)
-    img, nbr, rev, shx, shz = _row_storage(int(start[n]))
-    _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, img, nbr, rev, shx, shz)
-    return start, deg, img, nbr, rev, shx, shz, geom, count, members, slot, cell_of
+    hd, ent, meta, nbr = _row_storage(int(start[n]))
+    _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, hd, ent, meta, nbr)
+    return start, deg, hd, ent, meta, nbr, geom, count, members, slot, cell_of
 
 
 @njit(cache=True)
-def _ref_cell(i, img, start, geom):
+def _ref_cell(i, hd, start, geom):
     """Grid cell of sphere i's reference (kept in i's frame, so wrapped here)."""
-    r = start[i] + 1
+    r = 2 * start[i] + 3
     lx = geom[7]
     lz = geom[8]
-    x = img[r, 0] % lx
-    z = img[r, 2] % lz
+    x = hd[r] % lx
+    z = hd[r + 2] % lz
     if x >= lx:
         x = 0.0
     if z >= lz:
         z = 0.0
-    return cell_of_point(x, img[r, 1], z, geom)
+    return cell_of_point(x, hd[r + 1], z, geom)
+
+
+@njit(cache=True, inline="always")
+def _point_rev(e, ent_at, meta):
+    """The back reference of the entry that entry e names is now ent_at."""
+    p = meta_rev(meta[e, 3])
+    meta[p, 3] = (meta[p, 3] & ((1 << REV_SHIFT) - 1)) | (ent_at << REV_SHIFT)
 
 
 @njit(cache=True)
-def rereference(i, pos, start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of, skin):
+def rereference(i, pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot, cell_of, skin):
     """Make sphere i's current position its reference and list again every sphere whose
     reference lies within 1 + skin of it (see the invariant above).  Returns False if a
     row or a grid cell ran out of room (then the rows must be built afresh)."""
     b = start[i]
+    h = 2 * b
     # its pairs leave the partners' rows (the partner's last entry fills the hole)
     for k in range(b + ROW_HEAD, b + ROW_HEAD + deg[i]):
         j = nbr[k]
-        r = rev[k]
+        r = meta_rev(meta[k, 3])
         last = start[j] + ROW_HEAD + deg[j] - 1
         if r != last:
-            img[r, 0] = img[last, 0]
-            img[r, 1] = img[last, 1]
-            img[r, 2] = img[last, 2]
+            for a in range(3):
+                ent[r, a] = ent[last, a]
+            meta[r, 3] = meta[last, 3]
             nbr[r] = nbr[last]
-            rev[r] = rev[last]
-            shx[r] = shx[last]
-            shz[r] = shz[last]
-            rev[rev[r]] = r
+            _point_rev(r, r, meta)
         deg[j] -= 1
     deg[i] = 0
-    img[b + 1, 0] = img[b, 0]
-    img[b + 1, 1] = img[b, 1]
-    img[b + 1, 2] = img[b, 2]
-    c = _ref_cell(i, img, start, grid)
+    for a in range(3):
+        hd[h + 3 + a] = hd[h + a]
+    c = _ref_cell(i, hd, start, grid)
     if c != cell_of[i]:
         cell_remove(i, count, members, slot, cell_of)
         if not cell_insert(i, c, count, members, slot, cell_of):
@@ -463,9 +538,9 @@ def rereference(i, pos, start, deg, img, nbr, rev, shx, shz, grid, count, member
     ix = c % nx
     iz = (c // nx) % nz
     iy = c // (nx * nz)
-    xi = img[b + 1, 0]
-    yi = img[b + 1, 1]
-    zi = img[b + 1, 2]
+    xi = hd[h + 3]
+    yi = hd[h + 4]
+    zi = hd[h + 5]
     for oy in range(-1, 2):
         jy = iy + oy
         if jy < 0 or jy >= ny:
@@ -479,11 +554,11 @@ def rereference(i, pos, start, deg, img, nbr, rev, shx, shz, grid, count, member
                     j = members[cc, m]
                     if j == i:
                         continue
-                    rj = start[j] + 1
-                    dx = img[rj, 0] - xi
+                    rj = 2 * start[j] + 3
+                    dx = hd[rj] - xi
                     dx += image_shift(dx, lx)
-                    dy = img[rj, 1] - yi
-                    dz = img[rj, 2] - zi
+                    dy = hd[rj + 1] - yi
+                    dz = hd[rj + 2] - zi
                     dz += image_shift(dz, lz)
                     if dx * dx + dy * dy + dz * dz > rc2:
                         continue
@@ -494,66 +569,49 @@ def rereference(i, pos, start, deg, img, nbr, rev, shx, shz, grid, count, member
                     # the image of j nearest to i, from the current (wrapped) positions
                     sx = image_shift(pos[j, 0] - pos[i, 0], lx)
                     sz = image_shift(pos[j, 2] - pos[i, 2], lz)
-                    img[p, 0] = pos[j, 0] + sx
-                    img[p, 1] = pos[j, 1]
-                    img[p, 2] = pos[j, 2] + sz
-                    nbr[p] = j
-                    shx[p] = sx
-                    shz[p] = sz
-                    img[q, 0] = pos[i, 0] - sx
-                    img[q, 1] = pos[i, 1]
-                    img[q, 2] = pos[i, 2] - sz
-                    nbr[q] = i
-                    shx[q] = -sx
-                    shz[q] = -sz
-                    rev[p] = q
-                    rev[q] = p
+                    _set_entry(p, j, pos[j, 0] + sx, pos[j, 1], pos[j, 2] + sz, ent_meta(q, sx, sz), ent, meta, nbr)
+                    _set_entry(q, i, pos[i, 0] - sx, pos[i, 1], pos[i, 2] - sz, ent_meta(p, -sx, -sz), ent, meta,
+                               nbr)
                     deg[i] += 1
                     deg[j] += 1
     # nearest first in its own row
     e0 = b + ROW_HEAD
     for q in range(e0 + 1, e0 + deg[i]):
         p = q
-        while p > e0 and _d2(img, b, p - 1) > _d2(img, b, p):
-            _swap_entries(p - 1, p, img, nbr, rev, shx, shz)
+        while p > e0 and _d2(hd, ent, h, p - 1) > _d2(hd, ent, h, p):
+            _swap_entries(p - 1, p, ent, meta, nbr)
             p -= 1
     return True
 
 
 @njit(cache=True, inline="always")
-def _d2(img, b, e):
-    dx = img[e, 0] - img[b, 0]
-    dy = img[e, 1] - img[b, 1]
-    dz = img[e, 2] - img[b, 2]
+def _d2(hd, ent, h, e):
+    dx = ent[e, 0] - hd[h]
+    dy = ent[e, 1] - hd[h + 1]
+    dz = ent[e, 2] - hd[h + 2]
     return dx * dx + dy * dy + dz * dz
 
 
 @njit(cache=True)
-def _swap_entries(e, f, img, nbr, rev, shx, shz):
+def _swap_entries(e, f, ent, meta, nbr):
     """Swap two entries of one row, keeping the partners' back references."""
     for a in range(3):
-        t = img[e, a]
-        img[e, a] = img[f, a]
-        img[f, a] = t
+        t = ent[e, a]
+        ent[e, a] = ent[f, a]
+        ent[f, a] = t
+    t_m = meta[e, 3]
+    meta[e, 3] = meta[f, 3]
+    meta[f, 3] = t_m
     t_n = nbr[e]
     nbr[e] = nbr[f]
     nbr[f] = t_n
-    t_r = rev[e]
-    rev[e] = rev[f]
-    rev[f] = t_r
-    t_x = shx[e]
-    shx[e] = shx[f]
-    shx[f] = t_x
-    t_z = shz[e]
-    shz[e] = shz[f]
-    shz[f] = t_z
-    rev[rev[e]] = e
-    rev[rev[f]] = f
+    _point_rev(e, e, meta)
+    _point_rev(f, f, meta)
 
 
 @_intrinsic
 def prefetch_row(typingctx, arr, row):
-    """Ask the CPU to start loading the three cache lines from arr[row, 0] (a 2-D
+    """Ask the CPU to start loading PREFETCH_LINES cache lines from arr[row, 0] (a 2-D
     C-contiguous array); no effect on results.  Used to fetch the neighbour row of a
     trial a few trials ahead, while the present one is decided."""
     sig = _types.void(arr, row)
@@ -568,7 +626,7 @@ def prefetch_row(typingctx, arr, row):
         i32 = _ir.IntType(32)
         fn = _cgutils.get_or_insert_function(builder.module, _ir.FunctionType(_ir.VoidType(), [i8p, i32, i32, i32]),
                                              "llvm.prefetch.p0i8")
-        for line in range(3):
+        for line in range(PREFETCH_LINES):
             q = builder.gep(base, [_ir.Constant(_ir.IntType(64), 64 * line)])
             builder.call(fn, [q, _ir.Constant(i32, 0), _ir.Constant(i32, 3), _ir.Constant(i32, 1)])
         return context.get_dummy_value()

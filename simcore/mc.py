@@ -35,7 +35,7 @@ from numba import njit
 from .box import image_shift, wrap_lateral, wrap_once
 from .cells import (make_geometry, cells_for, cell_of_point, cell_insert, cell_remove, find_pairs,
                     unit_sphere_overlaps, build_neighbour_rows, neighbour_rows_fit, rereference, prefetch_row,
-                    ROW_HEAD)
+                    near_contact_band, ent_meta, meta_rev, meta_shift_x, meta_shift_z, ROW_HEAD)
 from .rng import is_pcg64, pcg64_load, pcg64_store, pcg64_jumps, pcg64_advance, pcg64_uniform
 from .packings import random_placement, fcc_crystal
 from .observables import ObservationParams, free_surface_height, slab_solid_volume, SPHERE_VOLUME, MIN_REGION
@@ -170,7 +170,7 @@ def mc_steps(pos, geom, count, members, slot, cell_of, rnd, delta, beta, window,
 
 
 @njit(cache=True)
-def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of, state, jumps,
+def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot, cell_of, state, jumps,
                  ncol, steps, delta, beta, window, adapt_interval, adapt_factor, adapt_acceptance, delta_min,
                  lx, lz, skin, prefetch):
     """Up to `steps` trial moves on the neighbour rows.  Returns (done, delta, accepted,
@@ -180,6 +180,15 @@ def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
     rereferenced = 0
     n = pos.shape[0]
     finite_beta = beta < np.inf
+    # every coordinate of a copy is below m in size: x and z in [-L, 2L), y in [1/2, the
+    # highest centre] (it grows only by accepted moves, followed below)
+    y_top = 0.0
+    for a in range(n):
+        y_top = max(y_top, pos[a, 1])
+    m_coord = max(2.0 * lx, 2.0 * lz, y_top)
+    band = near_contact_band(m_coord)
+    lo32 = np.float32(1.0 - band)
+    hi32 = np.float32(1.0 + band)
     s_hi = state[0]
     s_lo = state[1]
     accepted = 0
@@ -188,13 +197,14 @@ def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
     while done < steps:
         if prefetch:
             f_hi, f_lo = pcg64_advance(s_hi, s_lo, jumps, ahead)
-            prefetch_row(img, start[int(pcg64_uniform(f_hi, f_lo) * n)])
+            prefetch_row(ent, start[int(pcg64_uniform(f_hi, f_lo) * n)])
         a_hi, a_lo = pcg64_advance(s_hi, s_lo, jumps, 1)
         i = int(pcg64_uniform(a_hi, a_lo) * n)
         c_hi, c_lo = pcg64_advance(s_hi, s_lo, jumps, 3)
         dy = delta * (1.0 - 2.0 * pcg64_uniform(c_hi, c_lo))
         b = start[i]
-        yn = img[b, 1] + dy
+        h = 2 * b
+        yn = hd[h + 1] + dy
         ok = yn >= 0.5
         if ok and dy > 0.0:
             if finite_beta:
@@ -205,13 +215,13 @@ def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
         if ok:
             b_hi, b_lo = pcg64_advance(s_hi, s_lo, jumps, 2)
             d_hi, d_lo = pcg64_advance(s_hi, s_lo, jumps, 4)
-            xu = img[b, 0] + delta * (1.0 - 2.0 * pcg64_uniform(b_hi, b_lo))
-            zu = img[b, 2] + delta * (1.0 - 2.0 * pcg64_uniform(d_hi, d_lo))
-            ex = xu - img[b + 1, 0]
-            ey = yn - img[b + 1, 1]
-            ez = zu - img[b + 1, 2]
+            xu = hd[h] + delta * (1.0 - 2.0 * pcg64_uniform(b_hi, b_lo))
+            zu = hd[h + 2] + delta * (1.0 - 2.0 * pcg64_uniform(d_hi, d_lo))
+            ex = xu - hd[h + 3]
+            ey = yn - hd[h + 4]
+            ez = zu - hd[h + 5]
             if ex * ex + ey * ey + ez * ez > half_skin2:
-                if not rereference(i, pos, start, deg, img, nbr, rev, shx, shz, grid, count, members, slot,
+                if not rereference(i, pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot,
                                    cell_of, skin):
                     break
                 rereferenced += 1
@@ -220,13 +230,27 @@ def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
             e_end = b + ROW_HEAD + deg[i]
             overlap = False
             if wx == 0.0 and wz == 0.0:
+                x32 = np.float32(xn)
+                y32 = np.float32(yn)
+                z32 = np.float32(zn)
                 for k in range(b + ROW_HEAD, e_end):
-                    dx = img[k, 0] - xn
-                    ddy = img[k, 1] - yn
-                    dz = img[k, 2] - zn
-                    if dx * dx + ddy * ddy + dz * dz < 1.0:
-                        overlap = True
-                        break
+                    dx32 = ent[k, 0] - x32
+                    dy32 = ent[k, 1] - y32
+                    dz32 = ent[k, 2] - z32
+                    d2 = dx32 * dx32 + dy32 * dy32 + dz32 * dz32
+                    if d2 < hi32:
+                        if d2 < lo32:
+                            overlap = True
+                            break
+                        # too close to contact for the float32 copy: the float64 image
+                        j = nbr[k]
+                        mk = meta[k, 3]
+                        dx = pos[j, 0] + meta_shift_x(mk, lx) - xn
+                        ddy = pos[j, 1] - yn
+                        dz = pos[j, 2] + meta_shift_z(mk, lz) - zn
+                        if dx * dx + ddy * ddy + dz * dz < 1.0:
+                            overlap = True
+                            break
             else:
                 # the trial crossed the periodic edge: images relative to the wrapped point,
                 # with the arithmetic of the cell search
@@ -245,28 +269,37 @@ def _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
                 window[1] += 1
                 if wx != 0.0 or wz != 0.0:
                     # sphere i changed frame: its reference and the shifts of its pairs follow
-                    img[b + 1, 0] += wx
-                    img[b + 1, 2] += wz
+                    hd[h + 3] += wx
+                    hd[h + 5] += wz
                     for k in range(b + ROW_HEAD, e_end):
                         j = nbr[k]
-                        shx[k] += wx
-                        shz[k] += wz
-                        img[k, 0] = pos[j, 0] + shx[k]
-                        img[k, 2] = pos[j, 2] + shz[k]
-                        r = rev[k]
-                        shx[r] = -shx[k]
-                        shz[r] = -shz[k]
+                        mk = meta[k, 3]
+                        r = meta_rev(mk)
+                        sx = meta_shift_x(mk, lx) + wx
+                        sz = meta_shift_z(mk, lz) + wz
+                        if abs(sx) > lx or abs(sz) > lz:
+                            raise RuntimeError("MC neighbour rows: a pair's image moved two periods")
+                        meta[k, 3] = ent_meta(r, sx, sz)
+                        meta[r, 3] = ent_meta(k, -sx, -sz)
+                        ent[k, 0] = pos[j, 0] + sx
+                        ent[k, 2] = pos[j, 2] + sz
                 pos[i, 0] = xn
                 pos[i, 1] = yn
                 pos[i, 2] = zn
-                img[b, 0] = xn
-                img[b, 1] = yn
-                img[b, 2] = zn
+                hd[h] = xn
+                hd[h + 1] = yn
+                hd[h + 2] = zn
                 for k in range(b + ROW_HEAD, e_end):
-                    r = rev[k]
-                    img[r, 0] = xn - shx[k]
-                    img[r, 1] = yn
-                    img[r, 2] = zn - shz[k]
+                    mk = meta[k, 3]
+                    r = meta_rev(mk)
+                    ent[r, 0] = xn - meta_shift_x(mk, lx)
+                    ent[r, 1] = yn
+                    ent[r, 2] = zn - meta_shift_z(mk, lz)
+                if yn > m_coord:
+                    m_coord = yn
+                    band = near_contact_band(m_coord)
+                    lo32 = np.float32(1.0 - band)
+                    hi32 = np.float32(1.0 + band)
         delta = _adapt_step(delta, window, adapt_interval, adapt_acceptance, adapt_factor, delta_min)
         s_hi, s_lo = pcg64_advance(s_hi, s_lo, jumps, ncol)
         done += 1
@@ -296,8 +329,8 @@ def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
         rows = build_neighbour_rows(pos, lx, lz, skin)
         builds += 1
     while True:
-        start, deg, img, nbr, rev, shx, shz, grid, count, members, slot, cell_of = rows
-        done, delta, acc, rr = _rows_kernel(pos, start, deg, img, nbr, rev, shx, shz, grid, count, members,
+        start, deg, hd, ent, meta, nbr, grid, count, members, slot, cell_of = rows
+        done, delta, acc, rr = _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members,
                                             slot, cell_of, state, jumps, ncol, left, delta, beta, window,
                                             adapt_interval, adapt_factor, adapt_acceptance, delta_min,
                                             lx, lz, skin, prefetch)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from simcore import mc
-from simcore.cells import build_neighbour_rows, find_pairs, ROW_HEAD
+from simcore.cells import build_neighbour_rows, find_pairs, ROW_HEAD, REV_SHIFT
 from simcore.mc import SettleParams, settle, tap_lift, tap_dilation, mc_steps_rows, row_skin
 from simcore.observables import ObservationParams
 from simcore.packings import random_placement
@@ -60,29 +60,44 @@ def _row_pairs(start, deg, nbr):
     return pairs
 
 
+def _row_view(rows, lx=6.0, lz=6.0):
+    """The rows as float64 arrays: positions and references per sphere; per entry the
+    float32 image, the shifts (decoded) and the back reference."""
+    start, deg, hd, ent, meta, nbr = rows[:6]
+    n = start.size - 1
+    own = np.array([hd[2 * start[a]:2 * start[a] + 3] for a in range(n)])
+    ref = np.array([hd[2 * start[a] + 3:2 * start[a] + 6] for a in range(n)])
+    m = meta[:, 3].astype(np.int64)
+    shx = (((m >> 2) & 3) - 1) * lx
+    shz = ((m & 3) - 1) * lz
+    return own, ref, ent[:, :3], shx, shz, m >> REV_SHIFT
+
+
 def _check_rows(pos, rows, skin, lx=6.0, lz=6.0):
     """The invariant of the rows: listed both ways with consistent images and back
     references, every pair whose references are within 1 + skin listed, every sphere
     within skin/2 of its reference."""
-    start, deg, img, nbr, rev, shx, shz = rows[:7]
+    start, deg, nbr = rows[0], rows[1], rows[5]
+    own, ref, img, shx, shz, rev = _row_view(rows, lx, lz)
     n = pos.shape[0]
-    ref = np.array([img[start[a] + 1] for a in range(n)])
     ref[:, 0] %= lx
     ref[:, 2] %= lz
     i, j = find_pairs(ref, lx, lz, 1.0 + skin)
     needed = set(zip(i.tolist(), j.tolist())) | set(zip(j.tolist(), i.tolist()))
     listed = _row_pairs(start, deg, nbr)
     assert needed <= listed
+    assert np.array_equal(own, pos)
+    drift = own - _row_view(rows, lx, lz)[1]
+    assert np.all((drift ** 2).sum(axis=1) <= 0.25 * skin ** 2)
     for a in range(n):
         b = start[a]
-        assert np.array_equal(img[b], pos[a])
-        drift = img[b] - img[b + 1]
-        assert (drift ** 2).sum() <= 0.25 * skin ** 2
         for e in range(b + ROW_HEAD, b + ROW_HEAD + deg[a]):
             k = nbr[e]
-            assert np.array_equal(img[e], pos[k] + [shx[e], 0.0, shz[e]])
-            assert nbr[rev[e]] == a and rev[rev[e]] == e and shx[rev[e]] == -shx[e]
-            assert ((img[e] - img[b]) ** 2).sum() < (1.0 + 2.0 * skin) ** 2     # the nearest image
+            exact = pos[k] + [shx[e], 0.0, shz[e]]
+            assert np.array_equal(img[e], exact.astype(np.float32))     # the float32 copy of the image
+            assert shx[e] in (-lx, 0.0, lx) and shz[e] in (-lz, 0.0, lz)
+            assert nbr[rev[e]] == a and rev[rev[e]] == e and shx[rev[e]] == -shx[e] and shz[rev[e]] == -shz[e]
+            assert ((exact - pos[a]) ** 2).sum() < (1.0 + 2.0 * skin) ** 2     # the nearest image
     return listed
 
 
@@ -92,10 +107,12 @@ def test_fresh_rows_hold_exactly_the_pairs_within_the_list_radius_nearest_first(
     listed = _check_rows(bed, rows, skin)
     i, j = find_pairs(bed, 6.0, 6.0, 1.0 + skin)
     assert listed == set(zip(i.tolist(), j.tolist())) | set(zip(j.tolist(), i.tolist()))
-    start, deg, img = rows[0], rows[1], rows[2]
+    start, deg, nbr = rows[0], rows[1], rows[5]
+    _, _, _, shx, shz, _ = _row_view(rows)
     for a in range(bed.shape[0]):
-        b = start[a]
-        d2 = ((img[b + ROW_HEAD:b + ROW_HEAD + deg[a]] - bed[a]) ** 2).sum(axis=1)
+        e = np.arange(start[a] + ROW_HEAD, start[a] + ROW_HEAD + deg[a])
+        image = bed[nbr[e]] + np.stack([shx[e], np.zeros(e.size), shz[e]], axis=1)
+        d2 = ((image - bed[a]) ** 2).sum(axis=1)
         assert np.all(np.diff(d2) >= 0)
 
 
@@ -166,6 +183,44 @@ def test_every_row_decision_is_the_brute_force_overlap_decision(bed, delta):
         accepted += moved
         rejected_overlap += overlap
     assert accepted > 100 and rejected_overlap > 100 and rereferenced > 0 and crossings > 0
+
+
+def _first_trial(seed, delta):
+    """The first trial's sphere index (of two) and displacement on stream `seed`, for a
+    seed whose first trial moves down (so that at beta = inf only the overlap decides)."""
+    while True:
+        words = pcg64_load(stage_rng(seed, 1))
+        u = np.empty(4)
+        pcg64_fill(words.copy(), pcg64_jumps(words, 4), u)
+        if u[2] > 0.5:
+            return seed, int(u[0] * 2), delta * (1 - 2 * u[1:])
+        seed += 1
+
+
+@pytest.mark.parametrize("side", [-1.0, 1.0])
+def test_a_trial_too_close_to_contact_for_the_float32_copy_is_decided_in_float64(side):
+    """The partner sits 1 +- 1e-9 from the trial position: both places round to one float32
+    copy, so only the float64 recheck can get both decisions right."""
+    delta = 0.02
+    seed, i, step = _first_trial(40, delta)
+    pos = np.zeros((2, 3))
+    pos[i] = [3.0, 0.5 + delta, 3.0]
+    trial = pos[i] + step
+    direction = 1.0 if step[0] >= 0 else -1.0
+    near = [trial[0] + direction * (1.0 + s * 1e-9) for s in (-1.0, 1.0)]
+    assert np.float32(near[0]) == np.float32(near[1])            # the copy cannot tell them apart
+    pos[1 - i] = [trial[0] + direction * (1.0 + side * 1e-9), trial[1], trial[2]]
+    overlap = _brute_force_overlaps(pos, i, *trial, 6.0, 6.0)
+    assert overlap == (side < 0)
+    skin = row_skin(delta)
+    rows = build_neighbour_rows(pos, 6.0, 6.0, skin)
+    words = pcg64_load(stage_rng(seed, 1))
+    jumps = pcg64_jumps(words, 4 * (mc.PREFETCH_AHEAD + 1))
+    before = pos[i].copy()
+    mc_steps_rows(pos, rows, words, jumps, 4, 1, delta, math.inf, np.zeros(2, dtype=np.int64), 10**9, 1.0, 0.5,
+                  1e-3, 6.0, 6.0, skin, mc.ROW_MARGIN)
+    assert np.array_equal(pos[i], trial) == (not overlap)
+    assert np.array_equal(pos[i], before) == overlap
 
 
 def _settle_both_ways(pos, params, seed, monkeypatch):
