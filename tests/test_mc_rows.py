@@ -61,8 +61,8 @@ def _row_pairs(start, deg, nbr):
 
 
 def _row_view(rows, lx=6.0, lz=6.0):
-    """The rows as float64 arrays: positions and references per sphere; per entry the
-    float32 image, the shifts (decoded) and the back reference."""
+    """The rows as arrays: positions and references per sphere (float64); per entry the
+    image (its float32 copy), the shifts (decoded) and the back reference."""
     start, deg, hd, ent, meta, nbr = rows[:6]
     n = start.size - 1
     own = np.array([hd[2 * start[a]:2 * start[a] + 3] for a in range(n)])
@@ -80,15 +80,14 @@ def _check_rows(pos, rows, skin, lx=6.0, lz=6.0):
     start, deg, nbr = rows[0], rows[1], rows[5]
     own, ref, img, shx, shz, rev = _row_view(rows, lx, lz)
     n = pos.shape[0]
+    assert np.array_equal(own, pos)
+    assert np.all(((own - ref) ** 2).sum(axis=1) <= 0.25 * skin ** 2)
     ref[:, 0] %= lx
     ref[:, 2] %= lz
     i, j = find_pairs(ref, lx, lz, 1.0 + skin)
     needed = set(zip(i.tolist(), j.tolist())) | set(zip(j.tolist(), i.tolist()))
     listed = _row_pairs(start, deg, nbr)
     assert needed <= listed
-    assert np.array_equal(own, pos)
-    drift = own - _row_view(rows, lx, lz)[1]
-    assert np.all((drift ** 2).sum(axis=1) <= 0.25 * skin ** 2)
     for a in range(n):
         b = start[a]
         for e in range(b + ROW_HEAD, b + ROW_HEAD + deg[a]):
