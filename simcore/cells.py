@@ -266,8 +266,9 @@ def near_contact_band(m):
     are each within e of the float64 values per coordinate, which moves a squared
     distance near 1 by at most 4 sqrt(3) e + 12 e^2; the float32 arithmetic adds at
     most 5 u, rounding the bounds 1 -+ band to float32 2 u more.  8 e + 8 u + 1e-12
-    covers that and the float64 rounding of the reference value; it is taken at m + 1,
-    as a trial point may lie up to delta (< 1) above the highest centre."""
+    covers that and the float64 rounding of the reference value, with 1.07 e + u to
+    spare: more than the 2 sqrt(3) delta u a trial point up to delta <= 0.1 above the
+    highest centre adds."""
     return 8.0 * 5.9604644775390625e-08 * (m + 1.0) + 1e-12
 
 
