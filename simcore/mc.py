@@ -182,10 +182,7 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
     finite_beta = beta < np.inf
     # every coordinate of a copy is below m in size: x and z in [-L, 2L), y in [1/2, the
     # highest centre] (it grows only by accepted moves, followed below)
-    y_top = 0.0
-    for a in range(n):
-        y_top = max(y_top, pos[a, 1])
-    m_coord = max(2.0 * lx, 2.0 * lz, y_top)
+    m_coord = max(2.0 * lx, 2.0 * lz, pos[:, 1].max())
     band = near_contact_band(m_coord)
     lo32 = np.float32(1.0 - band)
     hi32 = np.float32(1.0 + band)
