@@ -54,6 +54,15 @@ def row_skin(delta):
     return ROW_MARGIN + 2.0 * math.sqrt(3.0) * delta
 
 
+@njit(cache=True, inline="always")
+def skin_outgrown(skin, margin, delta):
+    """True once delta has shrunk the skin the rows need (margin + 2 sqrt(3) delta) below
+    3/4 of the skin they were built with: rows that wide list partners no trial can reach
+    (~15 instead of ~9 per sphere at delta = 0.001 after a build at 0.1), which every trial
+    reads and every accepted move writes, so they are built afresh."""
+    return margin + 2.0 * math.sqrt(3.0) * delta < 0.75 * skin
+
+
 @dataclass(frozen=True)
 class SettleParams:
     beta: float = math.inf        # 1 / (m g d)
@@ -172,10 +181,11 @@ def mc_steps(pos, geom, count, members, slot, cell_of, rnd, delta, beta, window,
 @njit(cache=True)
 def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot, cell_of, state, jumps,
                  ncol, steps, delta, beta, window, adapt_interval, adapt_factor, adapt_acceptance, delta_min,
-                 lx, lz, skin, prefetch):
+                 lx, lz, skin, margin, prefetch):
     """Up to `steps` trial moves on the neighbour rows.  Returns (done, delta, accepted,
-    rereferenced): done < steps when trial `done` found no room to re-reference its sphere
-    (that trial is not consumed; the rows must be built afresh first)."""
+    rereferenced); done < steps means the rows must be built afresh before trial `done`:
+    either that trial found no room to re-reference its sphere (it is not consumed), or
+    the step size adapted after trial done - 1 has outgrown the skin (skin_outgrown)."""
     half_skin2 = 0.25 * skin * skin
     rereferenced = 0
     n = pos.shape[0]
@@ -297,9 +307,13 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
                     band = near_contact_band(m_coord)
                     lo32 = np.float32(1.0 - band)
                     hi32 = np.float32(1.0 + band)
-        delta = _adapt_step(delta, window, adapt_interval, adapt_acceptance, adapt_factor, delta_min)
+        adapted = _adapt_step(delta, window, adapt_interval, adapt_acceptance, adapt_factor, delta_min)
         s_hi, s_lo = pcg64_advance(s_hi, s_lo, jumps, ncol)
         done += 1
+        if adapted != delta:
+            delta = adapted
+            if skin_outgrown(skin, margin, delta):
+                break
     state[0] = s_hi
     state[1] = s_lo
     return done, delta, accepted, rereferenced
@@ -312,8 +326,9 @@ def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
     the uniforms drawn from the PCG64 state `state` (advanced in place, `ncol` per trial),
     overlaps tested against the neighbour rows `rows` (from build_neighbour_rows, with
     list radius 1 + skin).  Needs 2 sqrt(3) delta <= skin - margin.  The rows are built
-    afresh if a row runs out of room, or, at the start, if delta has shrunk so far
-    that the skin `margin + 2 sqrt(3) delta` would be under 3/4 of the present one.
+    afresh if a row runs out of room, and whenever delta has shrunk so far that the skin
+    `margin + 2 sqrt(3) delta` would be under 3/4 of the present one (skin_outgrown), at
+    the start or between two trials.
 
     Returns (delta, accepted, builds, rereferenced, skin, rows)."""
     accepted = 0
@@ -321,7 +336,7 @@ def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
     rereferenced = 0
     left = steps
     prefetch = prefetch and jumps.shape[0] > ncol * PREFETCH_AHEAD + 1
-    if margin + 2.0 * math.sqrt(3.0) * delta < 0.75 * skin:
+    if skin_outgrown(skin, margin, delta):
         skin = margin + 2.0 * math.sqrt(3.0) * delta
         rows = build_neighbour_rows(pos, lx, lz, skin)
         builds += 1
@@ -330,7 +345,7 @@ def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
         done, delta, acc, rr = _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members,
                                             slot, cell_of, state, jumps, ncol, left, delta, beta, window,
                                             adapt_interval, adapt_factor, adapt_acceptance, delta_min,
-                                            lx, lz, skin, prefetch)
+                                            lx, lz, skin, margin, prefetch)
         accepted += acc
         rereferenced += rr
         left -= done

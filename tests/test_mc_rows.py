@@ -137,6 +137,27 @@ def test_rows_keep_their_invariant_while_spheres_are_re_referenced(bed):
     assert rereferenced > 100
 
 
+def test_rows_are_rebuilt_as_soon_as_the_step_size_has_outgrown_their_skin(bed):
+    """One long call in which delta adapts down from 0.1: the rows follow it inside the
+    call (not only at its start), so they never stay more than 4/3 as wide as the step
+    size needs, and they stay complete."""
+    pos = bed.copy()
+    tap_lift(pos, 0.25)
+    delta = 0.1
+    skin = row_skin(delta)
+    rows = build_neighbour_rows(pos, 6.0, 6.0, skin)
+    words = pcg64_load(stage_rng(13, 1))
+    jumps = pcg64_jumps(words, 4 * (mc.PREFETCH_AHEAD + 1))
+    window = np.zeros(2, dtype=np.int64)
+    delta, acc, builds, nref, skin, rows = mc_steps_rows(pos, rows, words, jumps, 4, 600_000, delta, math.inf,
+                                                         window, 1000, 0.99, 0.5, 1e-3, 6.0, 6.0, skin,
+                                                         mc.ROW_MARGIN)
+    assert delta < 0.05 and builds >= 2
+    assert not (mc.ROW_MARGIN + 2 * math.sqrt(3) * delta < 0.75 * skin)
+    assert skin < 0.75 * row_skin(0.1)
+    _check_rows(pos, rows, skin)
+
+
 def _brute_force_overlaps(pos, i, x, y, z, lx, lz):
     d = pos - [x, y, z]
     d[:, 0] -= lx * np.rint(d[:, 0] / lx)
@@ -242,6 +263,19 @@ def test_a_settle_on_the_rows_is_bit_for_bit_the_cell_search(bed, monkeypatch, b
     assert np.array_equal(p1, p2)
     assert (r1.steps, r1.accepted, r1.delta, r1.history) == (r2.steps, r2.accepted, r2.delta, r2.history)
     assert np.array_equal(g1.random(4), g2.random(4))   # both left the stream at the same place
+
+
+def test_a_settle_in_one_kernel_call_rebuilding_its_rows_is_bit_for_bit_the_cell_search(bed, monkeypatch):
+    """No check between the trials, so every rebuild to a narrower skin happens inside
+    the kernel's loop; the decisions and the stream are still those of the cell search."""
+    pos = bed.copy()
+    tap_lift(pos, 0.4)
+    params = SettleParams(adapt_interval=1000, adapt_factor=0.99, check_interval=1_500_000, max_steps=1_500_000)
+    (p1, r1, g1), (p2, r2, g2) = _settle_both_ways(pos, params, 4, monkeypatch)
+    assert r1.rebuilds >= 2 and r1.checks == 1
+    assert np.array_equal(p1, p2)
+    assert (r1.steps, r1.accepted, r1.delta, r1.history) == (r2.steps, r2.accepted, r2.delta, r2.history)
+    assert np.array_equal(g1.random(4), g2.random(4))
 
 
 def test_a_pour_switching_from_cells_to_rows_is_bit_for_bit_the_cell_search(monkeypatch):
