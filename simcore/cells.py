@@ -611,26 +611,39 @@ def _swap_entries(e, f, ent, meta, nbr):
     _point_rev(f, f, meta)
 
 
+def _prefetch_codegen(lines, index):
+    """Code that asks the CPU to start loading `lines` cache lines from the element of
+    the array argument that index(context, r) names; no effect on results."""
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        r = context.cast(builder, args[1], signature.args[1], _types.intp)
+        ptr = _cgutils.get_item_pointer(context, builder, aryty, ary, index(context, r))
+        i8p = _ir.IntType(8).as_pointer()
+        base = builder.bitcast(ptr, i8p)
+        i32 = _ir.IntType(32)
+        fn = _cgutils.get_or_insert_function(builder.module, _ir.FunctionType(_ir.VoidType(), [i8p, i32, i32, i32]),
+                                             "llvm.prefetch.p0i8")
+        for line in range(lines):
+            q = builder.gep(base, [_ir.Constant(_ir.IntType(64), 64 * line)])
+            builder.call(fn, [q, _ir.Constant(i32, 0), _ir.Constant(i32, 3), _ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+    return codegen
+
+
 @_intrinsic
 def prefetch_row(typingctx, arr, row):
     """Ask the CPU to start loading PREFETCH_LINES cache lines from arr[row, 0] (a 2-D
     C-contiguous array); no effect on results.  Used to fetch the neighbour row of a
     trial a few trials ahead, while the present one is decided."""
     sig = _types.void(arr, row)
+    return sig, _prefetch_codegen(PREFETCH_LINES, lambda context, r: [r, context.get_constant(_types.intp, 0)])
 
-    def codegen(context, builder, signature, args):
-        aryty = signature.args[0]
-        ary = context.make_array(aryty)(context, builder, args[0])
-        r = context.cast(builder, args[1], signature.args[1], _types.intp)
-        ptr = _cgutils.get_item_pointer(context, builder, aryty, ary, [r, context.get_constant(_types.intp, 0)])
-        i8p = _ir.IntType(8).as_pointer()
-        base = builder.bitcast(ptr, i8p)
-        i32 = _ir.IntType(32)
-        fn = _cgutils.get_or_insert_function(builder.module, _ir.FunctionType(_ir.VoidType(), [i8p, i32, i32, i32]),
-                                             "llvm.prefetch.p0i8")
-        for line in range(PREFETCH_LINES):
-            q = builder.gep(base, [_ir.Constant(_ir.IntType(64), 64 * line)])
-            builder.call(fn, [q, _ir.Constant(i32, 0), _ir.Constant(i32, 3), _ir.Constant(i32, 1)])
-        return context.get_dummy_value()
 
-    return sig, codegen
+@_intrinsic
+def prefetch_item(typingctx, arr, k):
+    """Ask the CPU to start loading the cache line that holds arr[k] (a 1-D array); no
+    effect on results.  Used to fetch a future trial's `start` entry, the address of the
+    row that is fetched later."""
+    sig = _types.void(arr, k)
+    return sig, _prefetch_codegen(1, lambda context, r: [r])

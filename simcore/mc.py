@@ -35,7 +35,7 @@ from numba import njit
 from .box import image_shift, wrap_lateral, wrap_once
 from .cells import (make_geometry, cells_for, cell_of_point, cell_insert, cell_remove, find_pairs,
                     unit_sphere_overlaps, build_neighbour_rows, neighbour_rows_fit, rereference, prefetch_row,
-                    near_contact_band, ent_meta, meta_rev, meta_shift_x, meta_shift_z, ROW_HEAD)
+                    prefetch_item, near_contact_band, ent_meta, meta_rev, meta_shift_x, meta_shift_z, ROW_HEAD)
 from .rng import is_pcg64, pcg64_load, pcg64_store, pcg64_jumps, pcg64_advance, pcg64_uniform
 from .packings import random_placement, fcc_crystal
 from .observables import ObservationParams, free_surface_height, slab_solid_volume, SPHERE_VOLUME, MIN_REGION
@@ -44,7 +44,9 @@ CHUNK = 16384          # trial moves per call of the kernel
 CELL_CAPACITY = 16     # hard unit spheres: at most 8 centres fit a cell of side < 2/sqrt(3)
 ROW_DELTA_MAX = 0.1    # neighbour rows once delta <= this (every tap settle from delta0 = 0.1)
 ROW_MARGIN = 0.2       # skin of the rows = ROW_MARGIN + 2 sqrt(3) delta at their build
-PREFETCH_AHEAD = 8     # trials: the row of trial t + PREFETCH_AHEAD is fetched during trial t
+PREFETCH_AHEAD = 8     # trials: the row of trial t + PREFETCH_AHEAD is fetched during trial t,
+                       # its start[] entry during trial t - PREFETCH_AHEAD (a power of 2)
+assert PREFETCH_AHEAD & (PREFETCH_AHEAD - 1) == 0
 ROW_PREFETCH = True
 
 
@@ -52,6 +54,12 @@ def row_skin(delta):
     """The skin of rows built at step size delta: a sphere may drift ROW_MARGIN / 2 from its
     reference before its trial positions (up to sqrt(3) delta further) leave the skin."""
     return ROW_MARGIN + 2.0 * math.sqrt(3.0) * delta
+
+
+def row_jumps(words, ncol):
+    """The jumps the rows kernel takes from the PCG64 state `words` (pcg64_load), with
+    `ncol` uniforms per trial: up to the first uniform of trial 2 PREFETCH_AHEAD."""
+    return pcg64_jumps(words, ncol * (2 * PREFETCH_AHEAD + 1))
 
 
 @njit(cache=True, inline="always")
@@ -200,11 +208,24 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
     s_lo = state[1]
     accepted = 0
     done = 0
-    ahead = ncol * PREFETCH_AHEAD + 1
+    # The spheres of the next trials are known from the state.  The row of trial t + A is
+    # fetched during trial t (A = PREFETCH_AHEAD), from the start[] entry that was fetched
+    # during trial t - A: on large beds start[] is out of cache too, and a prefetch whose
+    # address is a miss stalls the loop as a load would.  coming[t mod A] holds the sphere
+    # of trial t + A.
+    ahead = ncol * 2 * PREFETCH_AHEAD + 1
+    coming = np.empty(PREFETCH_AHEAD, dtype=np.int64)
+    if prefetch:
+        for q in range(PREFETCH_AHEAD):
+            f_hi, f_lo = pcg64_advance(s_hi, s_lo, jumps, ncol * (PREFETCH_AHEAD + q) + 1)
+            coming[q] = int(pcg64_uniform(f_hi, f_lo) * n)
     while done < steps:
         if prefetch:
+            q = done & (PREFETCH_AHEAD - 1)
+            prefetch_row(ent, start[coming[q]])
             f_hi, f_lo = pcg64_advance(s_hi, s_lo, jumps, ahead)
-            prefetch_row(ent, start[int(pcg64_uniform(f_hi, f_lo) * n)])
+            coming[q] = int(pcg64_uniform(f_hi, f_lo) * n)
+            prefetch_item(start, coming[q])
         a_hi, a_lo = pcg64_advance(s_hi, s_lo, jumps, 1)
         i = int(pcg64_uniform(a_hi, a_lo) * n)
         c_hi, c_lo = pcg64_advance(s_hi, s_lo, jumps, 3)
@@ -335,7 +356,7 @@ def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
     builds = 0
     rereferenced = 0
     left = steps
-    prefetch = prefetch and jumps.shape[0] > ncol * PREFETCH_AHEAD + 1
+    prefetch = prefetch and jumps.shape[0] > ncol * 2 * PREFETCH_AHEAD + 1
     if skin_outgrown(skin, margin, delta):
         skin = margin + 2.0 * math.sqrt(3.0) * delta
         rows = build_neighbour_rows(pos, lx, lz, skin)
@@ -398,7 +419,7 @@ def settle(pos, params: SettleParams, obs: ObservationParams, rng: np.random.Gen
                     skin = row_skin(delta)
                     rows = build_neighbour_rows(pos, lx, lz, skin)
                     words = pcg64_load(rng)
-                    jumps = pcg64_jumps(words, ncol * (PREFETCH_AHEAD + 1))
+                    jumps = row_jumps(words, ncol)
                 delta, acc, nbuild, nref, skin, rows = mc_steps_rows(
                     pos, rows, words, jumps, ncol, todo, delta, params.beta, window, params.adapt_interval,
                     params.adapt_factor, params.adapt_acceptance, params.delta_min, lx, lz, skin, ROW_MARGIN,

@@ -125,7 +125,7 @@ def test_rows_keep_their_invariant_while_spheres_are_re_referenced(bed):
     rows = build_neighbour_rows(pos, 6.0, 6.0, skin)
     rng = stage_rng(12, 1)
     words = pcg64_load(rng)
-    jumps = pcg64_jumps(words, 4 * (mc.PREFETCH_AHEAD + 1))
+    jumps = mc.row_jumps(words, 4)
     window = np.zeros(2, dtype=np.int64)
     rereferenced = 0
     for _ in range(5):
@@ -147,7 +147,7 @@ def test_rows_are_rebuilt_as_soon_as_the_step_size_has_outgrown_their_skin(bed):
     skin = row_skin(delta)
     rows = build_neighbour_rows(pos, 6.0, 6.0, skin)
     words = pcg64_load(stage_rng(13, 1))
-    jumps = pcg64_jumps(words, 4 * (mc.PREFETCH_AHEAD + 1))
+    jumps = mc.row_jumps(words, 4)
     window = np.zeros(2, dtype=np.int64)
     delta, acc, builds, nref, skin, rows = mc_steps_rows(pos, rows, words, jumps, 4, 600_000, delta, math.inf,
                                                          window, 1000, 0.99, 0.5, 1e-3, 6.0, 6.0, skin,
@@ -178,7 +178,7 @@ def test_every_row_decision_is_the_brute_force_overlap_decision(bed, delta):
     rng = stage_rng(11, 1)
     rereferenced = 0
     words = pcg64_load(rng)
-    jumps = pcg64_jumps(words, 4 * (mc.PREFETCH_AHEAD + 1))
+    jumps = mc.row_jumps(words, 4)
     window = np.zeros(2, dtype=np.int64)
     accepted = rejected_overlap = rebuilds = crossings = 0
     for _ in range(15000):
@@ -235,7 +235,7 @@ def test_a_trial_too_close_to_contact_for_the_float32_copy_is_decided_in_float64
     skin = row_skin(delta)
     rows = build_neighbour_rows(pos, 6.0, 6.0, skin)
     words = pcg64_load(stage_rng(seed, 1))
-    jumps = pcg64_jumps(words, 4 * (mc.PREFETCH_AHEAD + 1))
+    jumps = mc.row_jumps(words, 4)
     before = pos[i].copy()
     mc_steps_rows(pos, rows, words, jumps, 4, 1, delta, math.inf, np.zeros(2, dtype=np.int64), 10**9, 1.0, 0.5,
                   1e-3, 6.0, 6.0, skin, mc.ROW_MARGIN)
