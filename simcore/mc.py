@@ -50,10 +50,16 @@ assert PREFETCH_AHEAD & (PREFETCH_AHEAD - 1) == 0
 ROW_PREFETCH = True
 
 
-def row_skin(delta):
-    """The skin of rows built at step size delta: a sphere may drift ROW_MARGIN / 2 from its
+@njit(cache=True, inline="always")
+def skin_for(margin, delta):
+    """The skin of rows built at step size delta: a sphere may drift margin / 2 from its
     reference before its trial positions (up to sqrt(3) delta further) leave the skin."""
-    return ROW_MARGIN + 2.0 * math.sqrt(3.0) * delta
+    return margin + 2.0 * math.sqrt(3.0) * delta
+
+
+def row_skin(delta):
+    """skin_for the settle's margin, ROW_MARGIN."""
+    return skin_for(ROW_MARGIN, delta)
 
 
 def row_jumps(words, ncol):
@@ -68,7 +74,7 @@ def skin_outgrown(skin, margin, delta):
     3/4 of the skin they were built with: rows that wide list partners no trial can reach
     (~15 instead of ~9 per sphere at delta = 0.001 after a build at 0.1), which every trial
     reads and every accepted move writes, so they are built afresh."""
-    return margin + 2.0 * math.sqrt(3.0) * delta < 0.75 * skin
+    return skin_for(margin, delta) < 0.75 * skin
 
 
 @dataclass(frozen=True)
@@ -186,6 +192,13 @@ def mc_steps(pos, geom, count, members, slot, cell_of, rnd, delta, beta, window,
     return delta, accepted, False
 
 
+@njit(cache=True, inline="always")
+def _sphere_of_trial(s_hi, s_lo, jumps, k, ncol, n):
+    """The sphere that trial k from the state (s_hi, s_lo) picks: its first uniform times n."""
+    f_hi, f_lo = pcg64_advance(s_hi, s_lo, jumps, ncol * k + 1)
+    return int(pcg64_uniform(f_hi, f_lo) * n)
+
+
 @njit(cache=True)
 def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot, cell_of, state, jumps,
                  ncol, steps, delta, beta, window, adapt_interval, adapt_factor, adapt_acceptance, delta_min,
@@ -213,21 +226,17 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
     # during trial t - A: on large beds start[] is out of cache too, and a prefetch whose
     # address is a miss stalls the loop as a load would.  coming[t mod A] holds the sphere
     # of trial t + A.
-    ahead = ncol * 2 * PREFETCH_AHEAD + 1
     coming = np.empty(PREFETCH_AHEAD, dtype=np.int64)
     if prefetch:
         for q in range(PREFETCH_AHEAD):
-            f_hi, f_lo = pcg64_advance(s_hi, s_lo, jumps, ncol * (PREFETCH_AHEAD + q) + 1)
-            coming[q] = int(pcg64_uniform(f_hi, f_lo) * n)
+            coming[q] = _sphere_of_trial(s_hi, s_lo, jumps, PREFETCH_AHEAD + q, ncol, n)
     while done < steps:
         if prefetch:
             q = done & (PREFETCH_AHEAD - 1)
             prefetch_row(ent, start[coming[q]])
-            f_hi, f_lo = pcg64_advance(s_hi, s_lo, jumps, ahead)
-            coming[q] = int(pcg64_uniform(f_hi, f_lo) * n)
+            coming[q] = _sphere_of_trial(s_hi, s_lo, jumps, 2 * PREFETCH_AHEAD, ncol, n)
             prefetch_item(start, coming[q])
-        a_hi, a_lo = pcg64_advance(s_hi, s_lo, jumps, 1)
-        i = int(pcg64_uniform(a_hi, a_lo) * n)
+        i = _sphere_of_trial(s_hi, s_lo, jumps, 0, ncol, n)
         c_hi, c_lo = pcg64_advance(s_hi, s_lo, jumps, 3)
         dy = delta * (1.0 - 2.0 * pcg64_uniform(c_hi, c_lo))
         b = start[i]
@@ -358,7 +367,7 @@ def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
     left = steps
     prefetch = prefetch and jumps.shape[0] > ncol * 2 * PREFETCH_AHEAD + 1
     if skin_outgrown(skin, margin, delta):
-        skin = margin + 2.0 * math.sqrt(3.0) * delta
+        skin = skin_for(margin, delta)
         rows = build_neighbour_rows(pos, lx, lz, skin)
         builds += 1
     while True:
@@ -372,7 +381,7 @@ def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
         left -= done
         if left == 0:
             break
-        skin = margin + 2.0 * math.sqrt(3.0) * delta
+        skin = skin_for(margin, delta)
         rows = build_neighbour_rows(pos, lx, lz, skin)
         builds += 1
     return delta, accepted, builds, rereferenced, skin, rows
