@@ -251,3 +251,13 @@ def test_a_bed_spanning_many_list_blocks_feels_the_sum_of_its_pair_and_floor_for
     expect[:, 1] += 1.0e5 * alpha_floor - s.mass * 9.81
     assert np.abs(s.frc - expect).max() < 1e-10 * 1.0e5 * 0.002 * d     # rounding only (~1e-12 of a contact force)
     assert np.abs(s.trq).max() == 0.0
+
+
+def test_a_contact_list_for_more_spheres_than_a_lane_can_name_is_refused():
+    """A lane names its partner in the low PARTNER_BITS of cj (the image's shift codes sit
+    above them), so a larger bed would silently alias partners: refused before any storage
+    is allocated."""
+    from simcore.dem import contact_list
+    too_many = int(contact_list.PARTNER) + 1
+    with pytest.raises(ValueError, match="more than"):
+        contact_list.allocate(too_many, 8)

@@ -38,12 +38,16 @@ its negative-index fix-ups).  A step (`forces`), block by block,
      how it is split into calls.
 
 Lane c lives in block c // BLOCK at offset c % BLOCK.  What a lane keeps from step to
-step (contact distance, periodic image, history: KEPT rows) is in the flat array S;
+step (its history: KEPT rows) is in the flat array S;
 what only a step needs (its inputs, forces, overlap: TEMP rows) is in W, one block
 that every block reuses, so those rows stay in the L2 cache instead of streaming
 to and from DRAM on large beds.  Within S's blocks and W the rows are at
 compile-time constant offsets (multiples of ROW), which is what lets the compiler
-prove them apart without runtime alias checks.
+prove them apart without runtime alias checks.  What is fixed from build to build and
+known otherwise is not a row: a pair's periodic image, -L, 0 or +L in x and in z, is two
+bit codes above the partner's number in cj, and the contact distance is d for the pair
+lanes and d/2 for the floor lanes after them.  On large beds S streams from DRAM every
+step, and three read-only rows of the ten were a quarter of what it read.
 """
 import math
 
@@ -51,21 +55,24 @@ import numpy as np
 from numba import njit
 
 from ..box import nearest_image
+from ..cells import shift_code
 from .laws import walton_tangential_irregular, walton_tangential_regular
 
 BLOCK = 1024            # lanes per block
 ROW = BLOCK + 8         # a row of a block, padded by one cache line: rows 8 KiB apart would all
                         # fall into the same cache sets and alias in the store buffer (2x slower)
-KEPT, TEMP = 10, 17
-# rows of a block of S, kept from step to step ...
-(C_REACH, C_SX, C_SZ,                                           # contact distance, periodic image shift
- C_AM, C_TX, C_TY, C_TZ, C_TMAG, C_TSTAR, C_TFLAG) = (k * ROW for k in range(KEPT))   # history
+KEPT, TEMP = 7, 17
+# rows of a block of S, kept from step to step (the history) ...
+C_AM, C_TX, C_TY, C_TZ, C_TMAG, C_TSTAR, C_TFLAG = (k * ROW for k in range(KEPT))
 # ... and rows of the working block W, which only a step needs
 (C_DX, C_DY, C_DZ, C_DVX, C_DVY, C_DVZ, C_WX, C_WY, C_WZ,       # inputs of the step
  C_FX, C_FY, C_FZ, C_CX, C_CY, C_CZ, C_ALPHA, C_REG) = (k * ROW for k in range(TEMP))
 WIDTH = KEPT * ROW      # a block in the flat storage array S
 HISTORY = 6             # rows C_TX .. C_TFLAG: a tangential history record (laws.TH), in its order
 
+
+PARTNER_BITS = 28       # cj = partner | (x shift code) << 28 | (z shift code) << 30, codes 0, 1, 2 for -L, 0, +L
+PARTNER = np.uint32((1 << PARTNER_BITS) - 1)
 
 K_POS, K_VEL, K_OMG, K_REF = 0, 3, 6, 9     # columns of `kin`
 F_FRC, F_TRQ = 0, 3                         # columns of `ft`
@@ -82,6 +89,8 @@ def allocate(n, max_lanes_per_sphere):
     (columns K_*), force and torque (F_*).  One sphere's record is one or two
     cache lines instead of five arrays; the gather and scatter, which visit the
     spheres of each pair in no particular order, ran 1.2x faster on them."""
+    if n > PARTNER:
+        raise ValueError(f"contact list: {n} spheres are more than the {int(PARTNER)} a lane can name")
     lanes = n * max_lanes_per_sphere
     blocks = lanes // BLOCK + 1
     return (np.zeros(blocks * WIDTH), np.zeros(lanes, dtype=np.uint32),
@@ -98,17 +107,27 @@ def _base(q):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _lane(S, q, i, j, k, reach, shift_x, shift_z, ci, cj, ck):
-    """Lane q for the pair (i, j = nb[i, k]) or the floor; returns its offset (the
-    history rows are filled by the caller)."""
-    e = _base(q)
+def _lane(q, i, j, k, shift_x, shift_z, ci, cj, ck):
+    """Lane q for the pair (i, j = nb[i, k]) with periodic image shifts 0 or +-L, or the
+    floor; returns its offset (the history rows are filled by the caller)."""
     ci[q] = i
-    cj[q] = j
+    cj[q] = j | (shift_code(shift_x) << PARTNER_BITS) | (shift_code(shift_z) << (PARTNER_BITS + 2))
     ck[q] = k
-    S[e + C_REACH] = reach
-    S[e + C_SX] = shift_x
-    S[e + C_SZ] = shift_z
-    return e
+    return _base(q)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def partner(p):
+    """The partner named by the cj entry p."""
+    return p & PARTNER
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _coded_shift(p, bit, length):
+    """The periodic image shift coded at `bit` of the cj entry p: exactly -length, 0 or
+    +length, the value nearest_image(dx, length) - dx had at the build (both differences
+    are exact there, by Sterbenz' lemma)."""
+    return np.float64(np.int64((p >> bit) & 3) - 1) * length
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -147,13 +166,13 @@ def build(kin, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci,
             dy = yi - kin[j, K_POS + 1]
             dz = zi - kin[j, K_POS + 2]
             # the image is fixed until the next build (positions are wrapped only at
-            # neighbour-list rebuilds, which rebuild this list too)
+            # neighbour-list rebuilds, which rebuild this list too); sx, sz are 0 or +-L
             sx = nearest_image(dx, lx) - dx
             sz = nearest_image(dz, lz) - dz
             if (dx + sx) ** 2 + dy * dy + (dz + sz) ** 2 < reach2:
                 if m == cap:
                     return -1, 0
-                _history_in(S, _lane(S, m, i, j, k, d, sx, sz, ci, cj, ck), amax[i, k], th[i, k])
+                _history_in(S, _lane(m, i, j, k, sx, sz, ci, cj, ck), amax[i, k], th[i, k])
                 m += 1
         kin[i, K_REF] = xi
         kin[i, K_REF + 1] = yi
@@ -163,7 +182,7 @@ def build(kin, nb, nbn, amax, th, famax, fth, yf, rad, d, margin, lx, lz, S, ci,
         if kin[i, K_POS + 1] - yf < rad + margin:
             if m == cap:
                 return -1, 0
-            e = _lane(S, m, i, i, 0, rad, 0.0, 0.0, ci, cj, ck)     # the floor: no partner
+            e = _lane(m, i, i, 0, 0.0, 0.0, ci, cj, ck)     # the floor: no partner
             _history_in(S, e, famax[i], fth[i])
             m += 1
     return m, mp
@@ -231,17 +250,18 @@ def valid(spread2, lowest_dy, yf_change, margin):
 
 
 @njit(cache=True, error_model="numpy")
-def _gather_block(B, H, q0, npair, mb, ci, cj, kin, yf):
-    """Step 1 for the lanes q0 .. q0 + mb of one block (its step rows B, its kept rows H),
-    whose first npair are pairs: separation i - j (the floor: straight down to it),
-    v_i - v_j, w_i + w_j.  Rows at constant offsets from the block and a loop index
-    from 0 made this loop 1.6x faster than indexing through _base."""
+def _gather_block(B, q0, npair, mb, ci, cj, kin, yf, lx, lz):
+    """Step 1 for the lanes q0 .. q0 + mb of one block (its step rows B), whose first
+    npair are pairs: separation i - j (the floor: straight down to it), v_i - v_j,
+    w_i + w_j.  Rows at constant offsets from the block and a loop index from 0 made
+    this loop 1.6x faster than indexing through _base."""
     for c in range(npair):
         i = ci[q0 + c]
-        j = cj[q0 + c]
-        B[C_DX + c] = (kin[i, 0] - kin[j, 0]) + H[C_SX + c]
+        p = cj[q0 + c]
+        j = partner(p)
+        B[C_DX + c] = (kin[i, 0] - kin[j, 0]) + _coded_shift(p, PARTNER_BITS, lx)
         B[C_DY + c] = kin[i, 1] - kin[j, 1]
-        B[C_DZ + c] = (kin[i, 2] - kin[j, 2]) + H[C_SZ + c]
+        B[C_DZ + c] = (kin[i, 2] - kin[j, 2]) + _coded_shift(p, PARTNER_BITS + 2, lz)
         B[C_DVX + c] = kin[i, 3] - kin[j, 3]
         B[C_DVY + c] = kin[i, 4] - kin[j, 4]
         B[C_DVZ + c] = kin[i, 5] - kin[j, 5]
@@ -262,9 +282,10 @@ def _gather_block(B, H, q0, npair, mb, ci, cj, kin, yf):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _normal_and_slip(B, H, c, rad, k1, k2, slip_dt):
-    """Unit normal (j to i), overlap, Walton-Braun force, new alpha_max and the
-    tangential slip increment (v_i - v_j - R (w_i + w_j) x n) dt of lane c."""
+def _normal_and_slip(B, H, c, reach, rad, k1, k2, slip_dt):
+    """Unit normal (j to i), overlap (reach - distance: reach is d for a pair, d/2 for
+    the floor), Walton-Braun force, new alpha_max and the tangential slip increment
+    (v_i - v_j - R (w_i + w_j) x n) dt of lane c."""
     dx = B[C_DX + c]
     dy = B[C_DY + c]
     dz = B[C_DZ + c]
@@ -273,7 +294,7 @@ def _normal_and_slip(B, H, c, rad, k1, k2, slip_dt):
     nx = dx * inv_r
     ny = dy * inv_r
     nz = dz * inv_r
-    alpha = H[C_REACH + c] - r
+    alpha = reach - r
     # F = max(0, min(K1 alpha, K2 (alpha - alpha0))), alpha_max = max(alpha_max, alpha)
     am = H[C_AM + c]
     fn = k1 * alpha
@@ -302,14 +323,15 @@ def _force_and_torque(B, c, fn, nx, ny, nz, tx, ty, tz, rad):
 
 
 @njit(cache=True, error_model="numpy")
-def _laws_block(B, H, mb, rad, k1, k2, k0, mu, slip_dt):
-    """Step 2 over the first mb lanes of one block (step rows B, kept rows H), without
-    a branch (vectorised).
+def _laws_block(B, H, mb, npair, d, rad, k1, k2, k0, mu, slip_dt):
+    """Step 2 over the first mb lanes of one block (step rows B, kept rows H; the
+    first npair are pairs), without a branch (vectorised).
     A lane that does not touch (alpha <= 0) gets zero force and zero history.
     Touching lanes outside the regular case of the tangential law keep their old
     history and are marked (C_REG = 0) for `_laws_general`."""
     for c in range(mb):
-        nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, H, c, rad, k1, k2, slip_dt)
+        nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, H, c, d if c < npair else rad,
+                                                                  rad, k1, k2, slip_dt)
         otx = H[C_TX + c]
         oty = H[C_TY + c]
         otz = H[C_TZ + c]
@@ -335,11 +357,12 @@ def _laws_block(B, H, mb, rad, k1, k2, k0, mu, slip_dt):
 
 
 @njit(cache=True, error_model="numpy")
-def _laws_general(B, H, mb, rad, k1, k2, k0, mu, slip_dt):
+def _laws_general(B, H, mb, npair, d, rad, k1, k2, k0, mu, slip_dt):
     """Step 2, second part: the general tangential law where the regular case did not apply."""
     for c in range(mb):
         if B[C_REG + c] == 0.0:
-            nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, H, c, rad, k1, k2, slip_dt)
+            nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, H, c, d if c < npair else rad,
+                                                                      rad, k1, k2, slip_dt)
             tx, ty, tz, tm, ts, fl, sl = walton_tangential_irregular(
                 H[C_TX + c], H[C_TY + c], H[C_TZ + c], H[C_TMAG + c], H[C_TSTAR + c], H[C_TFLAG + c],
                 fn, nx, ny, nz, sx, sy, sz, mu, k0)
@@ -353,7 +376,7 @@ def _laws_general(B, H, mb, rad, k1, k2, k0, mu, slip_dt):
 
 
 @njit(cache=True, error_model="numpy")
-def forces(S, B, mp, m, ci, cj, kin, ft, yf, slip_dt, rad, k1, k2, k0, mu, worst):
+def forces(S, B, mp, m, ci, cj, kin, ft, yf, slip_dt, rad, d, lx, lz, k1, k2, k0, mu, worst):
     """Steps 1-3, one block at a time: its lanes gathered into the working block B (W of
     `allocate`), both laws evaluated (reading and writing the history in S), its forces
     added to the spheres.  Each block's step rows are written and read again while they
@@ -370,12 +393,12 @@ def forces(S, B, mp, m, ci, cj, kin, ft, yf, slip_dt, rad, k1, k2, k0, mu, worst
         q0 = b * BLOCK
         mb = min(BLOCK, m - q0)
         npair = max(0, min(mb, mp - q0))
-        _gather_block(B, H, q0, npair, mb, ci, cj, kin, yf)
-        _laws_block(B, H, mb, rad, k1, k2, k0, mu, slip_dt)
-        _laws_general(B, H, mb, rad, k1, k2, k0, mu, slip_dt)
+        _gather_block(B, q0, npair, mb, ci, cj, kin, yf, lx, lz)
+        _laws_block(B, H, mb, npair, d, rad, k1, k2, k0, mu, slip_dt)
+        _laws_general(B, H, mb, npair, d, rad, k1, k2, k0, mu, slip_dt)
         for c in range(npair):
             i = ci[q0 + c]
-            j = cj[q0 + c]
+            j = partner(cj[q0 + c])
             fx = B[C_FX + c]
             fy = B[C_FY + c]
             fz = B[C_FZ + c]

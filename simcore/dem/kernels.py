@@ -225,10 +225,11 @@ def _build_contacts(kin, nb, nbn, amax, th, famax, fth, S, ci, cj, ck, yf, P, D)
 def _contact_forces(kin, ft, S, W, ci, cj, mp, m, yf, slip_dt, P, D):
     """Add the force and torque of every listed contact to ft (steps 1-3 of
     simcore.dem.contact_list); the largest overlap seen goes into D."""
-    q, alpha = C.forces(S, W, mp, m, ci, cj, kin, ft, yf, slip_dt, P[P_R], P[P_K1], P[P_K2], P[P_K0], P[P_MU],
+    q, alpha = C.forces(S, W, mp, m, ci, cj, kin, ft, yf, slip_dt, P[P_R], P[P_D], P[P_LX], P[P_LZ],
+                        P[P_K1], P[P_K2], P[P_K0], P[P_MU],
                         D[D_MAX_ALPHA])
     if q >= 0:
-        _overlap_seen(D, alpha, ci[q], cj[q] if q < mp else -1)
+        _overlap_seen(D, alpha, ci[q], C.partner(cj[q]) if q < mp else -1)
 
 
 @njit(cache=True, error_model="numpy")
