@@ -58,6 +58,23 @@ def image_shift(d, length):
 
 
 @njit(cache=True, inline="always")
+def shift_code(s):
+    """0, 1, 2 for a periodic image shift of -L, 0, +L: two bits, where the neighbour rows
+    (MC) and the contact list (DEM) keep a pair's fixed image."""
+    if s > 0.0:
+        return 2
+    if s < 0.0:
+        return 0
+    return 1
+
+
+@njit(cache=True, inline="always")
+def code_shift(code, length):
+    """The shift that shift_code coded: exactly -length, 0 or +length (code a signed integer)."""
+    return (code - 1) * length
+
+
+@njit(cache=True, inline="always")
 def wrap_once(x, length):
     """(x mapped into [0, length), the shift added) for x at most one period out."""
     if x < 0.0:

@@ -24,7 +24,7 @@ from numba import njit, types as _types
 from numba.core import cgutils as _cgutils
 from numba.extending import intrinsic as _intrinsic
 
-from .box import image_shift
+from .box import image_shift, shift_code, code_shift
 
 
 def make_geometry(lx, lz, y_lo, y_hi, min_cell):
@@ -273,16 +273,6 @@ def near_contact_band(m):
 
 
 @njit(cache=True, inline="always")
-def shift_code(s):
-    """0, 1, 2 for a shift of -L, 0, +L."""
-    if s > 0.0:
-        return 2
-    if s < 0.0:
-        return 0
-    return 1
-
-
-@njit(cache=True, inline="always")
 def ent_meta(rev, sx, sz):
     return (rev << REV_SHIFT) | (shift_code(sx) << 2) | shift_code(sz)
 
@@ -294,12 +284,12 @@ def meta_rev(m):
 
 @njit(cache=True, inline="always")
 def meta_shift_x(m, lx):
-    return (((m >> 2) & 3) - 1) * lx
+    return code_shift((m >> 2) & 3, lx)
 
 
 @njit(cache=True, inline="always")
 def meta_shift_z(m, lz):
-    return ((m & 3) - 1) * lz
+    return code_shift(m & 3, lz)
 
 
 @njit(cache=True)

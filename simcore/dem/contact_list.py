@@ -54,8 +54,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..box import nearest_image
-from ..cells import shift_code
+from ..box import nearest_image, shift_code, code_shift
 from .laws import walton_tangential_irregular, walton_tangential_regular
 
 BLOCK = 1024            # lanes per block
@@ -127,7 +126,7 @@ def _coded_shift(p, bit, length):
     """The periodic image shift coded at `bit` of the cj entry p: exactly -length, 0 or
     +length, the value nearest_image(dx, length) - dx had at the build (both differences
     are exact there, by Sterbenz' lemma)."""
-    return np.float64(np.int64((p >> bit) & 3) - 1) * length
+    return code_shift(np.int64((p >> bit) & 3), length)     # signed: code - 1 must not wrap
 
 
 @njit(cache=True, error_model="numpy", inline="always")
