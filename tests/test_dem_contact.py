@@ -261,3 +261,63 @@ def test_a_contact_list_for_more_spheres_than_a_lane_can_name_is_refused():
     too_many = int(contact_list.PARTNER) + 1
     with pytest.raises(ValueError, match="more than"):
         contact_list.allocate(too_many, 8)
+
+
+def test_the_contact_list_follows_the_laws_contact_by_contact_through_reversals_and_separations():
+    """The list's branch-free laws (`_laws_block`, then `_laws_general` for the lanes outside
+    the regular case), with the history kept in S (the branch flag as the sign of |T|),
+    against `walton_braun_normal` and `walton_tangential` applied lane by lane.  The lanes
+    are loaded and unloaded, their normals turn, their slip reverses again and again and
+    some of them separate and touch again; the branch flag read back from S must be the
+    law's, +1 or -1 while touching and 0 after a separation."""
+    from simcore.dem import contact_list as C
+    rng = np.random.default_rng(7)
+    m, npair = 48, 36
+    d, k1, e = 0.02, 1.0e5, 0.9
+    rad, k2, k0, mu, dt = d / 2, k1 / e ** 2, 0.8 * k1, 0.3, 2.0e-6
+    B, H = np.zeros(C.TEMP * C.ROW), np.zeros(C.WIDTH)
+    reach = np.where(np.arange(m) < npair, d, rad)
+    axis = rng.normal(size=(m, 3))
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    axis[npair:] = (0.0, 1.0, 0.0)                    # the floor lanes' normal is +y
+    depth = rng.uniform(-0.3e-3, 1.0e-3, m) * d        # mean overlap; some lanes mostly apart
+    phase = rng.uniform(0, 2 * np.pi, (m, 4))
+    ref = {c: dict(am=0.0, th=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)) for c in range(m)}
+    flags, record = set(), np.zeros(6)
+    for step in range(1200):
+        t = step / 1200.0
+        for c in range(m):
+            turn = 0.3 * np.sin(2 * np.pi * t + phase[c, 0]) * (c < npair)
+            n = axis[c] + turn * np.cross(axis[c], (0.0, 0.0, 1.0))
+            n /= np.linalg.norm(n)
+            alpha = depth[c] + 0.8e-3 * d * np.sin(6 * np.pi * t + phase[c, 1])
+            sep = (reach[c] - alpha) * n
+            slip = 0.05 * np.array([np.sin(40 * np.pi * t + phase[c, 2]), 0.3, np.cos(26 * np.pi * t + phase[c, 3])])
+            for k, v in zip((C.C_DX, C.C_DY, C.C_DZ, C.C_DVX, C.C_DVY, C.C_DVZ), (*sep, *slip)):
+                B[k + c] = v
+            for k in (C.C_WX, C.C_WY, C.C_WZ):
+                B[k + c] = 0.0
+        C._laws_block(B, H, m, npair, d, rad, k1, k2, k0, mu, dt)
+        C._laws_general(B, H, m, npair, d, rad, k1, k2, k0, mu, dt)
+        for c in range(m):
+            sep = np.array([B[C.C_DX + c], B[C.C_DY + c], B[C.C_DZ + c]])
+            r = np.linalg.norm(sep)
+            n = sep / r
+            alpha = reach[c] - r
+            s = ref[c]
+            if alpha > 0.0:
+                fn, s["am"] = walton_braun_normal(alpha, s["am"], k1, k2)
+                ds = np.array([B[C.C_DVX + c], B[C.C_DVY + c], B[C.C_DVZ + c]]) * dt
+                *th, _ = walton_tangential(*s["th"], fn, *n, *ds, mu, k0)
+                s["th"] = tuple(th)
+            else:
+                fn, s["am"], s["th"] = 0.0, 0.0, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            am = C._history_out(H, c, record)
+            assert am == pytest.approx(s["am"], rel=1e-9, abs=1e-18)
+            assert record[5] == s["th"][5]                                  # the branch flag exactly
+            assert record[:5] == pytest.approx(s["th"][:5], rel=1e-7, abs=1e-9 * mu * k1 * d * 1e-3)
+            f = np.array([B[C.C_FX + c], B[C.C_FY + c], B[C.C_FZ + c]])
+            assert f == pytest.approx(fn * n + np.array(s["th"][:3]), rel=1e-7, abs=1e-9)
+            flags.add((s["th"][5], alpha > 0.0))
+    # every state of the flag was met: increasing and decreasing while touching, 0 apart
+    assert {(1.0, True), (-1.0, True), (0.0, False)} <= flags

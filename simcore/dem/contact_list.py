@@ -47,7 +47,10 @@ prove them apart without runtime alias checks.  What is fixed from build to buil
 known otherwise is not a row: a pair's periodic image, -L, 0 or +L in x and in z, is two
 bit codes above the partner's number in cj, and the contact distance is d for the pair
 lanes and d/2 for the floor lanes after them.  On large beds S streams from DRAM every
-step, and three read-only rows of the ten were a quarter of what it read.
+step, and three read-only rows of the ten were a quarter of what it read.  Nor is the
+branch flag of the tangential history (+1, -1, or 0 for a lane that does not touch) a
+row of its own: it is the sign of the |T| row (`_signed_magnitude`), a row of 8 bytes
+per lane less to read and write every step.
 """
 import math
 
@@ -55,19 +58,19 @@ import numpy as np
 from numba import njit
 
 from ..box import nearest_image, shift_code, code_shift
-from .laws import walton_tangential_irregular, walton_tangential_regular
+from .laws import walton_tangential_irregular, walton_tangential_regular, T_MAG, T_STAR, T_FLAG
 
 BLOCK = 1024            # lanes per block
 ROW = BLOCK + 8         # a row of a block, padded by one cache line: rows 8 KiB apart would all
                         # fall into the same cache sets and alias in the store buffer (2x slower)
-KEPT, TEMP = 7, 17
-# rows of a block of S, kept from step to step (the history) ...
-C_AM, C_TX, C_TY, C_TZ, C_TMAG, C_TSTAR, C_TFLAG = (k * ROW for k in range(KEPT))
+KEPT, TEMP = 6, 17
+# rows of a block of S, kept from step to step (the history: alpha_max, T, |T| signed by
+# the branch flag, r*) ...
+C_AM, C_TX, C_TY, C_TZ, C_TMAG, C_TSTAR = (k * ROW for k in range(KEPT))
 # ... and rows of the working block W, which only a step needs
 (C_DX, C_DY, C_DZ, C_DVX, C_DVY, C_DVZ, C_WX, C_WY, C_WZ,       # inputs of the step
  C_FX, C_FY, C_FZ, C_CX, C_CY, C_CZ, C_ALPHA, C_REG) = (k * ROW for k in range(TEMP))
 WIDTH = KEPT * ROW      # a block in the flat storage array S
-HISTORY = 6             # rows C_TX .. C_TFLAG: a tangential history record (laws.TH), in its order
 
 
 PARTNER_BITS = 28       # cj = partner | (x shift code) << 28 | (z shift code) << 30, codes 0, 1, 2 for -L, 0, +L
@@ -130,19 +133,45 @@ def _coded_shift(p, bit, length):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _signed_magnitude(tmag, flag):
+    """|T| >= 0 with the sign of the branch flag: +|T| increasing, -|T| (-0.0 for T = 0)
+    decreasing, +|T| = +0.0 for a lane that does not touch (flag 0, T = 0)."""
+    return math.copysign(tmag, flag)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _branch(signed_tmag):
+    """The branch flag of a touching lane from its signed |T|.  Where the lane touched in
+    no step before (T = 0, flag 0) this says +1, which the law never reads: a fresh
+    contact (|T| = 0) starts on the increasing branch whatever the flag."""
+    return math.copysign(1.0, signed_tmag)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _history_in(S, e, alpha_max, record):
     """The canonical history of a contact (alpha_max, a TH record) into the lane at e."""
     S[e + C_AM] = alpha_max
-    for f in range(HISTORY):
-        S[e + C_TX + f * ROW] = record[f]
+    S[e + C_TX] = record[0]
+    S[e + C_TY] = record[1]
+    S[e + C_TZ] = record[2]
+    S[e + C_TMAG] = _signed_magnitude(record[T_MAG], record[T_FLAG])
+    S[e + C_TSTAR] = record[T_STAR]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _history_out(S, e, record):
-    """The lane at e's tangential history into record; returns its alpha_max."""
-    for f in range(HISTORY):
-        record[f] = S[e + C_TX + f * ROW]
-    return S[e + C_AM]
+    """The lane at e's tangential history into record; returns its alpha_max.  A lane
+    with alpha_max = 0 did not touch in its last step (a touching one has alpha_max >=
+    alpha > 0) and has the flag 0, the others +1 or -1."""
+    am = S[e + C_AM]
+    st = S[e + C_TMAG]
+    record[0] = S[e + C_TX]
+    record[1] = S[e + C_TY]
+    record[2] = S[e + C_TZ]
+    record[T_MAG] = abs(st)
+    record[T_STAR] = S[e + C_TSTAR]
+    record[T_FLAG] = _branch(st) if am > 0.0 else 0.0
+    return am
 
 
 @njit(cache=True, error_model="numpy")
@@ -334,9 +363,10 @@ def _laws_block(B, H, mb, npair, d, rad, k1, k2, k0, mu, slip_dt):
         otx = H[C_TX + c]
         oty = H[C_TY + c]
         otz = H[C_TZ + c]
-        otm = H[C_TMAG + c]
+        ost = H[C_TMAG + c]
+        otm = abs(ost)
         ots = H[C_TSTAR + c]
-        ofl = H[C_TFLAG + c]
+        ofl = _branch(ost)
         tx, ty, tz, tm, ts, fl, sl, reg = walton_tangential_regular(
             otx, oty, otz, otm, ots, ofl, fn, nx, ny, nz, sx, sy, sz, mu, k0)
         touching = alpha > 0.0
@@ -346,9 +376,8 @@ def _laws_block(B, H, mb, npair, d, rad, k1, k2, k0, mu, slip_dt):
         H[C_TX + c] = tx
         H[C_TY + c] = ty
         H[C_TZ + c] = tz
-        H[C_TMAG + c] = (tm if reg else otm) if touching else 0.0
+        H[C_TMAG + c] = (_signed_magnitude(tm, fl) if reg else ost) if touching else 0.0
         H[C_TSTAR + c] = (ts if reg else ots) if touching else 0.0
-        H[C_TFLAG + c] = (fl if reg else ofl) if touching else 0.0
         B[C_REG + c] = 1.0 if reg or not touching else 0.0
         H[C_AM + c] = am if touching else 0.0
         B[C_ALPHA + c] = alpha
@@ -362,15 +391,15 @@ def _laws_general(B, H, mb, npair, d, rad, k1, k2, k0, mu, slip_dt):
         if B[C_REG + c] == 0.0:
             nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, H, c, d if c < npair else rad,
                                                                       rad, k1, k2, slip_dt)
+            st = H[C_TMAG + c]
             tx, ty, tz, tm, ts, fl, sl = walton_tangential_irregular(
-                H[C_TX + c], H[C_TY + c], H[C_TZ + c], H[C_TMAG + c], H[C_TSTAR + c], H[C_TFLAG + c],
+                H[C_TX + c], H[C_TY + c], H[C_TZ + c], abs(st), H[C_TSTAR + c], _branch(st),
                 fn, nx, ny, nz, sx, sy, sz, mu, k0)
             H[C_TX + c] = tx
             H[C_TY + c] = ty
             H[C_TZ + c] = tz
-            H[C_TMAG + c] = tm
+            H[C_TMAG + c] = _signed_magnitude(tm, fl)
             H[C_TSTAR + c] = ts
-            H[C_TFLAG + c] = fl
             _force_and_torque(B, c, fn, nx, ny, nz, tx, ty, tz, rad)
 
 
