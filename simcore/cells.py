@@ -637,3 +637,27 @@ def prefetch_item(typingctx, arr, k):
     row that is fetched later."""
     sig = _types.void(arr, k)
     return sig, _prefetch_codegen(1, lambda context, r: [r])
+
+
+@_intrinsic
+def store_entry(typingctx, ent, e, x, y, z, m):
+    """ent[e, :3] = (x, y, z) and the int32 m in ent[e, 3]'s bits (meta[e, 3] = m), as one
+    16-byte store.  An accepted move rewrites its copy in ~9 partner rows, each a line that
+    is rarely in cache: one store per row instead of three keeps the store queue, which
+    waits on those lines in order, three times shorter."""
+    sig = _types.void(ent, e, _types.float32, _types.float32, _types.float32, _types.int32)
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        r = context.cast(builder, args[1], signature.args[1], _types.intp)
+        ptr = _cgutils.get_item_pointer(context, builder, aryty, ary, [r, context.get_constant(_types.intp, 0)])
+        f32 = _ir.FloatType()
+        vec_t = _ir.VectorType(f32, 4)
+        vec = _ir.Constant(vec_t, _ir.Undefined)
+        values = [args[2], args[3], args[4], builder.bitcast(args[5], f32)]
+        for lane, v in enumerate(values):
+            vec = builder.insert_element(vec, v, _ir.Constant(_ir.IntType(32), lane))
+        builder.store(vec, builder.bitcast(ptr, vec_t.as_pointer()), align=16)
+        return context.get_dummy_value()
+    return sig, codegen
