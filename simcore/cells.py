@@ -642,9 +642,10 @@ def prefetch_item(typingctx, arr, k):
 @_intrinsic
 def store_entry(typingctx, ent, e, x, y, z, m):
     """ent[e, :3] = (x, y, z) and the int32 m in ent[e, 3]'s bits (meta[e, 3] = m), as one
-    16-byte store.  An accepted move rewrites its copy in ~9 partner rows, each a line that
-    is rarely in cache: one store per row instead of three keeps the store queue, which
-    waits on those lines in order, three times shorter."""
+    16-byte store (ent: the rows' C-contiguous e_total x 4 float32 view).  An accepted
+    move rewrites its copy in ~9 partner rows: one store per row instead of three made the
+    reference tap 4.5 % faster (docs/MODELS.md, MC cost).  The store asks for no alignment
+    (the entries are 16-byte aligned, but a misaligned one must not fault)."""
     sig = _types.void(ent, e, _types.float32, _types.float32, _types.float32, _types.int32)
 
     def codegen(context, builder, signature, args):
@@ -658,6 +659,6 @@ def store_entry(typingctx, ent, e, x, y, z, m):
         values = [args[2], args[3], args[4], builder.bitcast(args[5], f32)]
         for lane, v in enumerate(values):
             vec = builder.insert_element(vec, v, _ir.Constant(_ir.IntType(32), lane))
-        builder.store(vec, builder.bitcast(ptr, vec_t.as_pointer()), align=16)
+        builder.store(vec, builder.bitcast(ptr, vec_t.as_pointer()), align=4)
         return context.get_dummy_value()
     return sig, codegen
