@@ -36,7 +36,7 @@ from .box import image_shift, wrap_lateral, wrap_once
 from .cells import (make_geometry, cells_for, cell_of_point, cell_insert, cell_remove, find_pairs,
                     unit_sphere_overlaps, build_neighbour_rows, neighbour_rows_fit, rereference, prefetch_row,
                     prefetch_item, near_contact_band, ent_meta, meta_rev, meta_shift_x, meta_shift_z, ROW_HEAD,
-                    REV_SHIFT, store_entry)
+                    reverse_meta, store_entry)
 from .rng import is_pcg64, pcg64_load, pcg64_store, pcg64_jumps, pcg64_advance, pcg64_uniform
 from .packings import random_placement, fcc_crystal
 from .observables import ObservationParams, free_surface_height, slab_solid_volume, SPHERE_VOLUME, MIN_REGION
@@ -331,10 +331,9 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
                 for k in range(b + ROW_HEAD, e_end):
                     mk = meta[k, 3]
                     # the partner's entry of this pair: this sphere's image in its frame, and
-                    # (what it holds already) rev = k and the shift codes negated, 2 - code
+                    # the meta it holds already
                     store_entry(ent, meta_rev(mk), np.float32(xn - meta_shift_x(mk, lx)), y32,
-                                np.float32(zn - meta_shift_z(mk, lz)),
-                                np.int32((k << REV_SHIFT) | (0b1010 - (mk & 0b1111))))
+                                np.float32(zn - meta_shift_z(mk, lz)), np.int32(reverse_meta(mk, k)))
                 if yn > m_coord:
                     m_coord = yn
                     band = near_contact_band(m_coord)

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from simcore import mc
-from simcore.cells import build_neighbour_rows, find_pairs, ROW_HEAD, REV_SHIFT
+from simcore.cells import (build_neighbour_rows, find_pairs, ROW_HEAD, REV_SHIFT, ent_meta, reverse_meta, meta_rev,
+                           meta_shift_x, meta_shift_z)
 from simcore.mc import SettleParams, settle, tap_lift, tap_dilation, mc_steps_rows, row_skin
 from simcore.observables import ObservationParams
 from simcore.packings import random_placement
@@ -284,3 +285,15 @@ def test_a_pour_switching_from_cells_to_rows_is_bit_for_bit_the_cell_search(monk
     (p1, r1, _), (p2, r2, _) = _settle_both_ways(pos, params, 8, monkeypatch)
     assert r1.delta < mc.ROW_DELTA_MAX < params.delta0    # it did switch
     assert np.array_equal(p1, p2) and r1.accepted == r2.accepted
+
+
+def test_the_meta_of_a_pairs_other_end_is_its_entry_with_the_shifts_negated():
+    """reverse_meta, which an accepted move writes into every partner's entry, is ent_meta
+    of the back reference with both shifts negated, for every image of the pair."""
+    lx, lz = 6.0, 7.0
+    for sx in (-lx, 0.0, lx):
+        for sz in (-lz, 0.0, lz):
+            m = ent_meta(12345, sx, sz)
+            back = reverse_meta(m, 678)
+            assert back == ent_meta(678, -sx, -sz)
+            assert (meta_rev(back), meta_shift_x(back, lx), meta_shift_z(back, lz)) == (678, -sx, -sz)
