@@ -18,6 +18,8 @@ of image copies, built from the grid and re-referenced sphere by sphere through 
 and the prefetch intrinsic their kernel uses; rows and grid share the cell
 arithmetic, and the MC kernel that reads them sits in simcore/mc.py.
 """
+import math
+
 import numpy as np
 from llvmlite import ir as _ir
 from numba import njit, types as _types
@@ -207,27 +209,38 @@ def find_pairs(pos, lx, lz, rc, capacity=32):
 # row was last made), then two spare.  Then come its `deg[i]` listed neighbours,
 # up to a capacity start[i+1] - start[i].  A neighbour entry e holds the
 # partner's periodic image in the frame of sphere i, image = position +
-# (shx, 0, shz) with shifts 0 or +-L, as three float32 (`ent[e, :3]`), and one
-# int32 (`meta[e, 3]`, packed by `ent_meta`): the entry of the same pair seen
-# from the other end (`rev`) and the codes of the two shifts.  `nbr[e]` (its own
-# array, read only off the hot path) names the partner.
+# (shx, 0, shz) with shifts 0 or +-L, as three int32 in fixed point
+# (`ent[e, :3]` = rint(image 2^k), `to_fixed`), and one int32 (`meta[e, 3]`,
+# packed by `ent_meta`): the entry of the same pair seen from the other end
+# (`rev`) and the codes of the two shifts.  `ent` and `meta` are one int32 view,
+# named for what is read.  `nbr[e]` (its own array, read only off the hot path)
+# names the partner.  The scale 2^k is fixed for the life of the rows and kept
+# in their grid's geometry (`grid[ROW_SCALE]`).
 #
 # A trial move of i reads its row and nothing else.  The rows hold copies: when a
 # sphere moves, its image in each neighbour's row is rewritten through `rev`,
-# which the moving sphere's own row (just read by the trial) holds.  Why float32
-# and the packing: a trial reads, and an accepted move writes, half the bytes of
-# float64 copies with separate shift and back-reference arrays, and the rows of
-# 55 296 spheres built at delta = 0.1 take 22 MB (and 5.5 MB of `nbr`) instead of
-# 61 MB (docs/MODELS.md, MC cost).
+# which the moving sphere's own row (just read by the trial) holds.  Why 32-bit
+# copies and the packing: a trial reads, and an accepted move writes, half the
+# bytes of float64 copies with separate shift and back-reference arrays, and the
+# rows of 55 296 spheres built at delta = 0.1 take 22 MB (and 5.5 MB of `nbr`)
+# instead of 61 MB (docs/MODELS.md, MC cost).
 #
-# Exactness of the float32 copies.  A copy s of the float64 image v (what the
-# float64 rows held, v = position + shift) differs from it by at most
-# 2^-24 |v| <= 2^-24 M per coordinate, with M a bound on every coordinate.  So
-# a squared distance computed from the copies that is more than
-# `near_contact_band(M)` from 1 (computed in float32, from the trial position
-# rounded to float32) decides the overlap as v would; one inside the band is
-# recomputed from the partner's float64 position and the shift, the
-# arithmetic of the float64 rows.  Every decision is that of float64 copies.
+# Exactness of the fixed-point copies.  A copy c of the float64 image v (what the
+# float64 rows held, v = position + shift) is within 1/2 of v 2^k in every
+# coordinate (2^k is a power of two, so v 2^k is exact and rint rounds it once),
+# and so is the trial point t.  The squared distance of the integers c - t is
+# exact in int64, and it is within 2 sqrt(3) |v - x| 2^k + 3 of that of the float64
+# points times 4^k: so one more than `fixed_point_band(2^k)` 4^k from 4^k decides
+# the overlap as the float64 rows would; one inside the band is recomputed from
+# the partner's float64 position and the shift, the arithmetic of the float64
+# rows.  Every decision is that of float64 copies.  Why fixed point and not
+# float32: the error of a float32 copy grows with the size of the coordinate (up
+# to 2 L), and so did the band, to 4.6e-5 on the 55 296-sphere bed, where 0.8 % of
+# trials then read the partner's float64 position from memory; the fixed-point
+# band is 4 / 2^k + 1e-12: 4.8e-7 there (2^k = 2^23), 1.2e-7 on the 6 d and 12 d boxes.
+# `fixed_point_scale` picks the largest 2^k that keeps coordinates up to twice
+# their present bound below 2^30; a trial above that (a sphere climbing at finite
+# beta) stops the kernel for rows built afresh with a smaller scale.
 #
 # Exactness of the list.  Invariant: a pair that is not listed has references
 # more than 1 + skin apart, and every sphere and every trial position stays
@@ -252,24 +265,45 @@ REF_CELL_CAPACITY = 64
 REV_SHIFT = 4     # meta = rev << 4 | (x shift code) << 2 | (z shift code), codes 0, 1, 2 for -L, 0, +L
 MAX_ENTRIES = 1 << 27
 PREFETCH_LINES = 4   # cache lines of a row asked for ahead: its head and its nearest ~12 neighbours
+ROW_SCALE = 9        # grid[ROW_SCALE]: the rows' fixed-point scale 2^k (after the 9 of a cell geometry)
+FIXED_LIMIT = float(1 << 30)   # |coordinate| 2^k below this: differences of two fit an int32, squares an int64
+MIN_SCALE_BITS = 10  # 2^k >= 2^10, for which fixed_point_band holds: coordinates up to 2^20 d
 
 
 def neighbour_rows_fit(lx, lz, skin):
     return lx >= 3.0 * (1.0 + skin) and lz >= 3.0 * (1.0 + skin)
 
 
+def fixed_point_scale(lx, lz, y_hi):
+    """The rows' scale 2^k: the largest power of two with every coordinate of a copy or a
+    trial (x, z in [-L, 2L), y up to twice max(y_hi, 1/2) + 1) below FIXED_LIMIT / 2^k:
+    2^25 (a resolution of 3e-8 d) for the reference box, 2^23 for L = 48 d."""
+    if not (math.isfinite(lx) and math.isfinite(lz) and math.isfinite(y_hi)):
+        raise ValueError(f"neighbour rows: box and heights must be finite, got L = {lx}, {lz}, top {y_hi}")
+    bound = max(2.0 * lx, 2.0 * lz, 2.0 * max(y_hi, 0.5) + 1.0)
+    _, e = math.frexp(FIXED_LIMIT / bound)     # FIXED_LIMIT / bound = f 2^e, 1/2 <= f < 1
+    if e - 1 < MIN_SCALE_BITS:
+        raise ValueError(f"neighbour rows: coordinates up to {bound:g} d are beyond their fixed-point range "
+                         f"({FIXED_LIMIT / 2.0 ** MIN_SCALE_BITS:g} d)")
+    return math.ldexp(1.0, e - 1)
+
+
 @njit(cache=True, inline="always")
-def near_contact_band(m):
-    """Half-width of the band around 1 in which a squared distance computed in float32
-    from float32 copies of coordinates bounded by m in size does not decide an overlap
-    (see above).  With e = 2^-24 m and u = 2^-24: the copy and the float32 trial point
-    are each within e of the float64 values per coordinate, which moves a squared
-    distance near 1 by at most 4 sqrt(3) e + 12 e^2; the float32 arithmetic adds at
-    most 5 u, rounding the bounds 1 -+ band to float32 2 u more.  8 e + 8 u + 1e-12
-    covers that and the float64 rounding of the reference value, with 1.07 e + u to
-    spare: more than the 2 sqrt(3) delta u a trial point up to delta <= 0.1 above the
-    highest centre adds."""
-    return 8.0 * 5.9604644775390625e-08 * (m + 1.0) + 1e-12
+def to_fixed(v, scale):
+    """The fixed-point copy of a coordinate: rint(v scale), exact to 1/2 (scale a power of 2)."""
+    return np.int32(np.rint(v * scale))
+
+
+@njit(cache=True, inline="always")
+def fixed_point_band(scale):
+    """Half-width of the band around 1 in which a squared distance of fixed-point copies at
+    scale 2^k = `scale` does not decide an overlap (see above), in units of d^2.  Copy and
+    trial point are each within 1/2 of the scaled float64 values per coordinate, so the
+    integer difference is within 1 of the scaled one, and the exact integer square sum is
+    within 2 sqrt(3) |v - x| 2^k + 3 of the scaled one, |v - x| <= 1 + band near contact:
+    4 / 2^k covers it with 0.5 / 2^k to spare for 2^k >= 2^MIN_SCALE_BITS; 1e-12 covers
+    the float64 rounding of the reference value and of the bounds (1 -+ band) 4^k."""
+    return 4.0 / scale + 1e-12
 
 
 @njit(cache=True, inline="always")
@@ -373,10 +407,9 @@ def _candidates(pos, geom, count, members, cell_of, rc, half):
 
 
 def _row_storage(e_total):
-    """hd (float64, 2 per entry), ent (float32, e_total x 4) and meta (int32, e_total x 4):
-    three views of one numpy allocation of 16-byte entries starting on a cache line; and
-    nbr (int32).  Why one numpy allocation: a trial reads a random row and an accepted
-    move writes ~13 more, so on large beds nearly every access missed the TLB with 4 KiB
+    """hd (float64, 2 per entry) and ent = meta (int32, e_total x 4): views of one numpy
+    allocation of 16-byte entries starting on a cache line; and nbr (int32).  Why one
+    numpy allocation: a trial reads a random row and an accepted move writes ~13 more, so on large beds nearly every access missed the TLB with 4 KiB
     pages.  numpy's allocator asks the kernel for transparent huge pages for blocks of
     4 MiB and more (madvise), which the rows reach from about 10 000 spheres on (16 B per
     entry, ~25 entries per sphere); numba's allocator does not (docs/MODELS.md, MC cost)."""
@@ -386,10 +419,9 @@ def _row_storage(e_total):
     off = (-buf.ctypes.data) % 64
     raw = buf[off:off + 16 * e_total]
     hd = raw.view(np.float64)
-    ent = raw.view(np.float32).reshape(e_total, 4)
-    meta = raw.view(np.int32).reshape(e_total, 4)
+    ent = raw.view(np.int32).reshape(e_total, 4)
     nbr = np.empty(e_total, dtype=np.int32)
-    return hd, ent, meta, nbr
+    return hd, ent, ent, nbr
 
 
 @njit(cache=True)
@@ -400,19 +432,20 @@ def _row_starts(nb_count, slack, start):
 
 
 @njit(cache=True, inline="always")
-def _set_entry(e, j, x, y, z, meta_e, ent, meta, nbr):
-    """Entry e: partner j at image (x, y, z) (float64, stored as float32)."""
-    ent[e, 0] = x
-    ent[e, 1] = y
-    ent[e, 2] = z
+def _set_entry(e, j, x, y, z, meta_e, ent, meta, nbr, scale):
+    """Entry e: partner j at image (x, y, z) (float64, stored in fixed point at `scale`)."""
+    ent[e, 0] = to_fixed(x, scale)
+    ent[e, 1] = to_fixed(y, scale)
+    ent[e, 2] = to_fixed(z, scale)
     meta[e, 3] = meta_e
     nbr[e] = j
 
 
 @njit(cache=True)
-def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, hd, ent, meta, nbr):
+def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, hd, ent, meta, nbr,
+                   scale):
     n = pos.shape[0]
-    ent[:] = 0.0
+    ent[:] = 0
     nbr[:] = -1
     for i in range(n):
         b = start[i]
@@ -445,7 +478,7 @@ def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, st
             sx = cand_sx[src]
             sz = cand_sz[src]
             _set_entry(b + ROW_HEAD + q, j, pos[j, 0] + sx, pos[j, 1], pos[j, 2] + sz, ent_meta(0, sx, sz),
-                       ent, meta, nbr)
+                       ent, meta, nbr, scale)
     for i in range(n):
         for e in range(start[i] + ROW_HEAD, start[i] + ROW_HEAD + deg[i]):
             j = nbr[e]
@@ -458,8 +491,8 @@ def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, st
 def build_neighbour_rows(pos, lx, lz, skin):
     """Neighbour rows of the laterally wrapped unit spheres `pos`, list radius 1 + skin:
     (start, deg, hd, ent, meta, nbr, grid, count, members, slot, cell_of), the last five
-    the cell grid of the references (`grid` its geometry).  The box must satisfy
-    neighbour_rows_fit."""
+    the cell grid of the references (`grid` its geometry, and the fixed-point scale of the
+    copies in grid[ROW_SCALE]).  The box must satisfy neighbour_rows_fit."""
     n = pos.shape[0]
     rc = 1.0 + skin
     y_lo = float(pos[:, 1].min())
@@ -468,7 +501,8 @@ def build_neighbour_rows(pos, lx, lz, skin):
     nz = max(1, int(lz // rc))
     span = max(y_hi + rc - y_lo, rc)
     ny = max(1, int(span // rc))
-    geom = np.array([nx, ny, nz, lx / nx, span / ny, lz / nz, y_lo, lx, lz], dtype=np.float64)
+    geom = np.array([nx, ny, nz, lx / nx, span / ny, lz / nz, y_lo, lx, lz, fixed_point_scale(lx, lz, y_hi)],
+                    dtype=np.float64)
     count, members, slot, cell_of, bad = build_cells(pos, geom, REF_CELL_CAPACITY)
     if bad >= 0:
         raise RuntimeError("neighbour rows: a cell holds more than 64 centres (overlapping spheres?)")
@@ -477,7 +511,8 @@ def build_neighbour_rows(pos, lx, lz, skin):
     deg = np.empty(n, dtype=np.int32)
     _row_starts(nb_count, ROW_SLACK, start)
     hd, ent, meta, nbr = _row_storage(int(start[n]))
-    _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, hd, ent, meta, nbr)
+    _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, hd, ent, meta, nbr,
+                   geom[ROW_SCALE])
     return start, deg, hd, ent, meta, nbr, geom, count, members, slot, cell_of
 
 
@@ -535,6 +570,7 @@ def rereference(i, pos, start, deg, hd, ent, meta, nbr, grid, count, members, sl
     nz = int(grid[2])
     lx = grid[7]
     lz = grid[8]
+    scale = grid[ROW_SCALE]
     rc2 = (1.0 + skin) * (1.0 + skin)
     ix = c % nx
     iz = (c // nx) % nz
@@ -570,26 +606,27 @@ def rereference(i, pos, start, deg, hd, ent, meta, nbr, grid, count, members, sl
                     # the image of j nearest to i, from the current (wrapped) positions
                     sx = image_shift(pos[j, 0] - pos[i, 0], lx)
                     sz = image_shift(pos[j, 2] - pos[i, 2], lz)
-                    _set_entry(p, j, pos[j, 0] + sx, pos[j, 1], pos[j, 2] + sz, ent_meta(q, sx, sz), ent, meta, nbr)
+                    _set_entry(p, j, pos[j, 0] + sx, pos[j, 1], pos[j, 2] + sz, ent_meta(q, sx, sz), ent, meta, nbr,
+                               scale)
                     _set_entry(q, i, pos[i, 0] - sx, pos[i, 1], pos[i, 2] - sz, ent_meta(p, -sx, -sz), ent, meta,
-                               nbr)
+                               nbr, scale)
                     deg[i] += 1
                     deg[j] += 1
     # nearest first in its own row
     e0 = b + ROW_HEAD
     for q in range(e0 + 1, e0 + deg[i]):
         p = q
-        while p > e0 and _d2(hd, ent, h, p - 1) > _d2(hd, ent, h, p):
+        while p > e0 and _d2(hd, ent, h, p - 1, scale) > _d2(hd, ent, h, p, scale):
             _swap_entries(p - 1, p, ent, meta, nbr)
             p -= 1
     return True
 
 
 @njit(cache=True, inline="always")
-def _d2(hd, ent, h, e):
-    dx = ent[e, 0] - hd[h]
-    dy = ent[e, 1] - hd[h + 1]
-    dz = ent[e, 2] - hd[h + 2]
+def _d2(hd, ent, h, e, scale):
+    dx = ent[e, 0] / scale - hd[h]
+    dy = ent[e, 1] / scale - hd[h + 1]
+    dz = ent[e, 2] / scale - hd[h + 2]
     return dx * dx + dy * dy + dz * dz
 
 
@@ -650,23 +687,21 @@ def prefetch_item(typingctx, arr, k):
 
 @_intrinsic
 def store_entry(typingctx, ent, e, x, y, z, m):
-    """ent[e, :3] = (x, y, z) and the int32 m in ent[e, 3]'s bits (meta[e, 3] = m), as one
-    16-byte store (ent: the rows' C-contiguous e_total x 4 float32 view).  An accepted
+    """ent[e, :] = (x, y, z, m), four int32, as one 16-byte store (ent: the rows'
+    C-contiguous e_total x 4 int32 view).  An accepted
     move rewrites its copy in ~9 partner rows: one store per row instead of three made the
     reference tap 4.5 % faster (docs/MODELS.md, MC cost).  The store asks for no alignment
     (the entries are 16-byte aligned, but a misaligned one must not fault)."""
-    sig = _types.void(ent, e, _types.float32, _types.float32, _types.float32, _types.int32)
+    sig = _types.void(ent, e, _types.int32, _types.int32, _types.int32, _types.int32)
 
     def codegen(context, builder, signature, args):
         aryty = signature.args[0]
         ary = context.make_array(aryty)(context, builder, args[0])
         r = context.cast(builder, args[1], signature.args[1], _types.intp)
         ptr = _cgutils.get_item_pointer(context, builder, aryty, ary, [r, context.get_constant(_types.intp, 0)])
-        f32 = _ir.FloatType()
-        vec_t = _ir.VectorType(f32, 4)
+        vec_t = _ir.VectorType(_ir.IntType(32), 4)
         vec = _ir.Constant(vec_t, _ir.Undefined)
-        values = [args[2], args[3], args[4], builder.bitcast(args[5], f32)]
-        for lane, v in enumerate(values):
+        for lane, v in enumerate(args[2:6]):
             vec = builder.insert_element(vec, v, _ir.Constant(_ir.IntType(32), lane))
         builder.store(vec, builder.bitcast(ptr, vec_t.as_pointer()), align=4)
         return context.get_dummy_value()

@@ -35,8 +35,8 @@ from numba import njit
 from .box import image_shift, wrap_lateral, wrap_once
 from .cells import (make_geometry, cells_for, cell_of_point, cell_insert, cell_remove, find_pairs,
                     unit_sphere_overlaps, build_neighbour_rows, neighbour_rows_fit, rereference, prefetch_row,
-                    prefetch_item, near_contact_band, ent_meta, meta_rev, meta_shift_x, meta_shift_z, ROW_HEAD,
-                    reverse_meta, store_entry)
+                    prefetch_item, fixed_point_band, to_fixed, ent_meta, meta_rev, meta_shift_x, meta_shift_z,
+                    ROW_HEAD, ROW_SCALE, FIXED_LIMIT, reverse_meta, store_entry)
 from .rng import is_pcg64, pcg64_load, pcg64_store, pcg64_jumps, pcg64_advance, pcg64_uniform
 from .packings import random_placement, fcc_crystal
 from .observables import ObservationParams, free_surface_height, slab_solid_volume, SPHERE_VOLUME, MIN_REGION
@@ -206,18 +206,19 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
                  lx, lz, skin, margin, prefetch):
     """Up to `steps` trial moves on the neighbour rows.  Returns (done, delta, accepted,
     rereferenced); done < steps means the rows must be built afresh before trial `done`:
-    either that trial found no room to re-reference its sphere (it is not consumed), or
-    the step size adapted after trial done - 1 has outgrown the skin (skin_outgrown)."""
+    either that trial found no room to re-reference its sphere or would reach above the
+    rows' fixed-point range (it is not consumed), or the step size adapted after trial
+    done - 1 has outgrown the skin (skin_outgrown)."""
     half_skin2 = 0.25 * skin * skin
     rereferenced = 0
     n = pos.shape[0]
     finite_beta = beta < np.inf
-    # every coordinate of a copy is below m in size: x and z in [-L, 2L), y in [1/2, the
-    # highest centre] (it grows only by accepted moves, followed below)
-    m_coord = max(2.0 * lx, 2.0 * lz, pos[:, 1].max())
-    band = near_contact_band(m_coord)
-    lo32 = np.float32(1.0 - band)
-    hi32 = np.float32(1.0 + band)
+    # squared distances in units of 1 / scale^2, exact in int64: beyond the band they decide
+    scale = grid[ROW_SCALE]
+    band = fixed_point_band(scale)
+    lo_fixed = np.int64(math.floor((1.0 - band) * scale * scale))
+    hi_fixed = np.int64(math.ceil((1.0 + band) * scale * scale))
+    y_fixed_max = FIXED_LIMIT / scale
     s_hi = state[0]
     s_lo = state[1]
     accepted = 0
@@ -255,6 +256,8 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
             d_hi, d_lo = pcg64_advance(s_hi, s_lo, jumps, 4)
             xu = hd[h] + delta * (1.0 - 2.0 * pcg64_uniform(b_hi, b_lo))
             zu = hd[h + 2] + delta * (1.0 - 2.0 * pcg64_uniform(d_hi, d_lo))
+            if yn > y_fixed_max:
+                break
             ex = xu - hd[h + 3]
             ey = yn - hd[h + 4]
             ez = zu - hd[h + 5]
@@ -268,19 +271,19 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
             e_end = b + ROW_HEAD + deg[i]
             overlap = False
             if wx == 0.0 and wz == 0.0:
-                x32 = np.float32(xn)
-                y32 = np.float32(yn)
-                z32 = np.float32(zn)
+                tx = np.int64(to_fixed(xn, scale))
+                ty = np.int64(to_fixed(yn, scale))
+                tz = np.int64(to_fixed(zn, scale))
                 for k in range(b + ROW_HEAD, e_end):
-                    dx32 = ent[k, 0] - x32
-                    dy32 = ent[k, 1] - y32
-                    dz32 = ent[k, 2] - z32
-                    d2 = dx32 * dx32 + dy32 * dy32 + dz32 * dz32
-                    if d2 < hi32:
-                        if d2 < lo32:
+                    fx = ent[k, 0] - tx
+                    fy = ent[k, 1] - ty
+                    fz = ent[k, 2] - tz
+                    d2 = fx * fx + fy * fy + fz * fz
+                    if d2 < hi_fixed:
+                        if d2 < lo_fixed:
                             overlap = True
                             break
-                        # too close to contact for the float32 copy: the float64 image
+                        # too close to contact for the fixed-point copy: the float64 image
                         j = nbr[k]
                         mk = meta[k, 3]
                         dx = pos[j, 0] + meta_shift_x(mk, lx) - xn
@@ -319,26 +322,21 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
                             raise RuntimeError("MC neighbour rows: a pair's image moved two periods")
                         meta[k, 3] = ent_meta(r, sx, sz)
                         meta[r, 3] = ent_meta(k, -sx, -sz)
-                        ent[k, 0] = pos[j, 0] + sx
-                        ent[k, 2] = pos[j, 2] + sz
+                        ent[k, 0] = to_fixed(pos[j, 0] + sx, scale)
+                        ent[k, 2] = to_fixed(pos[j, 2] + sz, scale)
                 pos[i, 0] = xn
                 pos[i, 1] = yn
                 pos[i, 2] = zn
                 hd[h] = xn
                 hd[h + 1] = yn
                 hd[h + 2] = zn
-                y32 = np.float32(yn)
+                y_fixed = to_fixed(yn, scale)
                 for k in range(b + ROW_HEAD, e_end):
                     mk = meta[k, 3]
                     # the partner's entry of this pair: this sphere's image in its frame, and
                     # the meta it holds already
-                    store_entry(ent, meta_rev(mk), np.float32(xn - meta_shift_x(mk, lx)), y32,
-                                np.float32(zn - meta_shift_z(mk, lz)), np.int32(reverse_meta(mk, k)))
-                if yn > m_coord:
-                    m_coord = yn
-                    band = near_contact_band(m_coord)
-                    lo32 = np.float32(1.0 - band)
-                    hi32 = np.float32(1.0 + band)
+                    store_entry(ent, meta_rev(mk), to_fixed(xn - meta_shift_x(mk, lx), scale), y_fixed,
+                                to_fixed(zn - meta_shift_z(mk, lz), scale), np.int32(reverse_meta(mk, k)))
         adapted = _adapt_step(delta, window, adapt_interval, adapt_acceptance, adapt_factor, delta_min)
         s_hi, s_lo = pcg64_advance(s_hi, s_lo, jumps, ncol)
         done += 1

@@ -5,10 +5,11 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from simcore import mc
-from simcore.cells import (build_neighbour_rows, find_pairs, ROW_HEAD, REV_SHIFT, ent_meta, reverse_meta, meta_rev,
-                           meta_shift_x, meta_shift_z)
+from simcore.cells import (build_neighbour_rows, find_pairs, ROW_HEAD, REV_SHIFT, ROW_SCALE, FIXED_LIMIT, ent_meta,
+                           reverse_meta, meta_rev, meta_shift_x, meta_shift_z, fixed_point_scale)
 from simcore.mc import SettleParams, settle, tap_lift, tap_dilation, mc_steps_rows, row_skin
 from simcore.observables import ObservationParams
 from simcore.packings import random_placement
@@ -63,7 +64,7 @@ def _row_pairs(start, deg, nbr):
 
 def _row_view(rows, lx=6.0, lz=6.0):
     """The rows as arrays: positions and references per sphere (float64); per entry the
-    image (its float32 copy), the shifts (decoded) and the back reference."""
+    image (its fixed-point copy), the shifts (decoded) and the back reference."""
     start, deg, hd, ent, meta, nbr = rows[:6]
     n = start.size - 1
     own = np.array([hd[2 * start[a]:2 * start[a] + 3] for a in range(n)])
@@ -78,9 +79,10 @@ def _check_rows(pos, rows, skin, lx=6.0, lz=6.0):
     """The invariant of the rows: listed both ways with consistent images and back
     references, every pair whose references are within 1 + skin listed, every sphere
     within skin/2 of its reference."""
-    start, deg, nbr = rows[0], rows[1], rows[5]
+    start, deg, nbr, scale = rows[0], rows[1], rows[5], rows[6][ROW_SCALE]
     own, ref, img, shx, shz, rev = _row_view(rows, lx, lz)
     n = pos.shape[0]
+    assert math.frexp(scale)[0] == 0.5                    # a power of two
     assert np.array_equal(own, pos)
     assert np.all(((own - ref) ** 2).sum(axis=1) <= 0.25 * skin ** 2)
     ref[:, 0] %= lx
@@ -94,7 +96,8 @@ def _check_rows(pos, rows, skin, lx=6.0, lz=6.0):
         for e in range(b + ROW_HEAD, b + ROW_HEAD + deg[a]):
             k = nbr[e]
             exact = pos[k] + [shx[e], 0.0, shz[e]]
-            assert np.array_equal(img[e], exact.astype(np.float32))     # the float32 copy of the image
+            assert np.array_equal(img[e], np.rint(exact * scale))     # the fixed-point copy of the image
+            assert np.all(np.abs(img[e]) <= FIXED_LIMIT)
             assert shx[e] in (-lx, 0.0, lx) and shz[e] in (-lz, 0.0, lz)
             assert nbr[rev[e]] == a and rev[rev[e]] == e and shx[rev[e]] == -shx[e] and shz[rev[e]] == -shz[e]
             assert ((exact - pos[a]) ** 2).sum() < (1.0 + 2.0 * skin) ** 2     # the nearest image
@@ -219,9 +222,9 @@ def _first_trial(seed, delta):
 
 
 @pytest.mark.parametrize("side", [-1.0, 1.0])
-def test_a_trial_too_close_to_contact_for_the_float32_copy_is_decided_in_float64(side):
-    """The partner sits 1 +- 1e-9 from the trial position: both places round to one float32
-    copy, so only the float64 recheck can get both decisions right."""
+def test_a_trial_too_close_to_contact_for_the_fixed_point_copy_is_decided_in_float64(side):
+    """The partner sits 1 +- 1e-9 from the trial position: both places round to one
+    fixed-point copy, so only the float64 recheck can get both decisions right."""
     delta = 0.02
     seed, i, step = _first_trial(40, delta)
     pos = np.zeros((2, 3))
@@ -229,12 +232,13 @@ def test_a_trial_too_close_to_contact_for_the_float32_copy_is_decided_in_float64
     trial = pos[i] + step
     direction = 1.0 if step[0] >= 0 else -1.0
     near = [trial[0] + direction * (1.0 + s * 1e-9) for s in (-1.0, 1.0)]
-    assert np.float32(near[0]) == np.float32(near[1])            # the copy cannot tell them apart
     pos[1 - i] = [trial[0] + direction * (1.0 + side * 1e-9), trial[1], trial[2]]
     overlap = _brute_force_overlaps(pos, i, *trial, 6.0, 6.0)
     assert overlap == (side < 0)
     skin = row_skin(delta)
     rows = build_neighbour_rows(pos, 6.0, 6.0, skin)
+    scale = rows[6][ROW_SCALE]
+    assert np.rint(near[0] * scale) == np.rint(near[1] * scale)     # the copy cannot tell them apart
     words = pcg64_load(stage_rng(seed, 1))
     jumps = mc.row_jumps(words, 4)
     before = pos[i].copy()
@@ -297,3 +301,46 @@ def test_the_meta_of_a_pairs_other_end_is_its_entry_with_the_shifts_negated():
             back = reverse_meta(m, 678)
             assert back == ent_meta(678, -sx, -sz)
             assert (meta_rev(back), meta_shift_x(back, lx), meta_shift_z(back, lz)) == (678, -sx, -sz)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(3.6, 2.0 ** 19), st.floats(3.6, 2.0 ** 19), st.floats(-1e3, 2.0 ** 19 - 1.0))
+def test_the_fixed_point_scale_is_the_finest_power_of_two_that_keeps_the_coordinates_in_range(lx, lz, y_hi):
+    scale = fixed_point_scale(lx, lz, y_hi)
+    bound = max(2 * lx, 2 * lz, 2 * max(y_hi, 0.5) + 1)
+    assert math.frexp(scale)[0] == 0.5
+    assert bound * scale <= FIXED_LIMIT < 2 * bound * scale
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_rows_refuse_a_coordinate_bound_that_is_not_finite(bad):
+    with pytest.raises(ValueError, match="finite"):
+        fixed_point_scale(6.0, 6.0, bad)
+
+
+def test_rows_refuse_coordinates_too_large_for_an_exact_fixed_point_band():
+    fixed_point_scale(6.0, 6.0, 2.0 ** 19 - 1.0)
+    with pytest.raises(ValueError, match="fixed-point range"):
+        fixed_point_scale(6.0, 6.0, 2.0 ** 19)
+
+
+def test_a_sphere_climbing_out_of_the_fixed_point_range_gets_rows_of_a_coarser_scale():
+    """A dilute bed at beta ~ 0: spheres random-walk upwards past the height the rows'
+    scale can hold (2^30 / scale); the trial that would go there stops the kernel, the
+    rows are built afresh at a coarser scale, and they stay exact copies throughout."""
+    pos = np.array([[1.0 + 1.2 * a, 0.5 + 0.1 * a, 1.0 + 0.9 * (a % 3)] for a in range(8)])
+    delta = 0.1
+    skin = row_skin(delta)
+    rows = build_neighbour_rows(pos, 6.0, 6.0, skin)
+    first_ceiling = FIXED_LIMIT / rows[6][ROW_SCALE]
+    words = pcg64_load(stage_rng(21, 1))
+    jumps = mc.row_jumps(words, 5)
+    window = np.zeros(2, dtype=np.int64)
+    builds = 0
+    for _ in range(20):
+        delta, acc, nb, _, skin, rows = mc_steps_rows(pos, rows, words, jumps, 5, 100_000, delta, 1e-6, window,
+                                                      10**9, 1.0, 0.5, 1e-3, 6.0, 6.0, skin, mc.ROW_MARGIN)
+        builds += nb
+        _check_rows(pos, rows, skin)
+    assert pos[:, 1].max() > first_ceiling and builds >= 1
+    assert FIXED_LIMIT / rows[6][ROW_SCALE] > pos[:, 1].max()
