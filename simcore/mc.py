@@ -131,17 +131,21 @@ class SettleResult:
 
 
 @njit(cache=True, inline="always")
-def _adapt_step(delta, window, adapt_interval, adapt_acceptance, adapt_factor, delta_min):
-    """The step-size rule (SPEC): window = [steps, accepted] of the current interval; at its
-    end, delta shrinks by adapt_factor (not below delta_min) when fewer than adapt_acceptance
-    of its steps were accepted.  Returns delta."""
-    window[0] += 1
-    if window[0] == adapt_interval:
-        if window[1] < adapt_acceptance * adapt_interval:
+def _adapt_step(delta, w_steps, w_accepted, adapt_interval, adapt_acceptance, adapt_factor, delta_min):
+    """The step-size rule (SPEC), after one more step: (w_steps, w_accepted) are the steps
+    before it and the moves accepted (this one included) of the current interval; at its
+    end, delta shrinks by adapt_factor (not below delta_min) when fewer than
+    adapt_acceptance of its steps were accepted.  Returns (delta, w_steps, w_accepted).
+    The kernels keep the counts in locals and store them to `window` once per call: a
+    store per trial into the array, behind an accepted move's partner writes that miss
+    the cache, held up the MC rows kernel (55 296 spheres: 1.10x the rate without it)."""
+    w_steps += 1
+    if w_steps == adapt_interval:
+        if w_accepted < adapt_acceptance * adapt_interval:
             delta = max(delta * adapt_factor, delta_min)
-        window[0] = 0
-        window[1] = 0
-    return delta
+        w_steps = 0
+        w_accepted = 0
+    return delta, w_steps, w_accepted
 
 
 @njit(cache=True)
@@ -157,6 +161,8 @@ def mc_steps(pos, geom, count, members, slot, cell_of, rnd, delta, beta, window,
     lz = geom[8]
     finite_beta = beta < np.inf
     accepted = 0
+    w_steps = window[0]
+    w_acc = window[1]
     for t in range(rnd.shape[0]):
         i = int(rnd[t, 0] * n)
         dy = delta * (1.0 - 2.0 * rnd[t, 2])
@@ -183,13 +189,18 @@ def mc_steps(pos, geom, count, members, slot, cell_of, rnd, delta, beta, window,
                 pos[i, 1] = yn
                 pos[i, 2] = zn
                 accepted += 1
-                window[1] += 1
+                w_acc += 1
                 c = cell_of_point(xn, yn, zn, geom)
                 if c != cell_of[i]:
                     cell_remove(i, count, members, slot, cell_of)
                     if not cell_insert(i, c, count, members, slot, cell_of):
+                        window[0] = w_steps
+                        window[1] = w_acc
                         return delta, accepted, True
-        delta = _adapt_step(delta, window, adapt_interval, adapt_acceptance, adapt_factor, delta_min)
+        delta, w_steps, w_acc = _adapt_step(delta, w_steps, w_acc, adapt_interval, adapt_acceptance, adapt_factor,
+                                            delta_min)
+    window[0] = w_steps
+    window[1] = w_acc
     return delta, accepted, False
 
 
@@ -223,6 +234,8 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
     s_lo = state[1]
     accepted = 0
     done = 0
+    w_steps = window[0]
+    w_acc = window[1]
     # The spheres of the next trials are known from the state.  The row of trial t + A is
     # fetched during trial t (A = PREFETCH_AHEAD), from the start[] entry that was fetched
     # during trial t - A: on large beds start[] is out of cache too, and a prefetch whose
@@ -307,7 +320,7 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
                         break
             if not overlap:
                 accepted += 1
-                window[1] += 1
+                w_acc += 1
                 if wx != 0.0 or wz != 0.0:
                     # sphere i changed frame: its reference and the shifts of its pairs follow
                     hd[h + 3] += wx
@@ -337,7 +350,8 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
                     # the meta it holds already
                     store_entry(ent, meta_rev(mk), to_fixed(xn - meta_shift_x(mk, lx), scale), y_fixed,
                                 to_fixed(zn - meta_shift_z(mk, lz), scale), np.int32(reverse_meta(mk, k)))
-        adapted = _adapt_step(delta, window, adapt_interval, adapt_acceptance, adapt_factor, delta_min)
+        adapted, w_steps, w_acc = _adapt_step(delta, w_steps, w_acc, adapt_interval, adapt_acceptance, adapt_factor,
+                                              delta_min)
         s_hi, s_lo = pcg64_advance(s_hi, s_lo, jumps, ncol)
         done += 1
         if adapted != delta:
@@ -346,6 +360,8 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
                 break
     state[0] = s_hi
     state[1] = s_lo
+    window[0] = w_steps
+    window[1] = w_acc
     return done, delta, accepted, rereferenced
 
 
