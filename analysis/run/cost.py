@@ -9,11 +9,11 @@ measured wall time per tap is used instead.
 
 The rates are deliberately below the fastest we measured.  The neighbour-row MC
 kernel gave 1.0e7 trial moves/s on a loaded 2.0 GHz Xeon, 1.43e7 on the 2-vCPU
-development machine when it landed, and 2.3e7 there after the cheaper taps (0.99 s
-per reference tap); per sphere it runs ~0.75x as fast on beds of 55 296 spheres,
+development machine when it landed, and 2.5e7 there after the cheaper taps (0.92 s
+per reference tap); per sphere it runs ~0.85x as fast on beds of 55 296 spheres,
 whose rows no longer fit the cache (benchmarks/scaling.py).  The DEM at 3456
 spheres with friction: 8.3e6 (pour) to 8.6e6 (taps) when this estimate was set,
-1.2e7 at rest and 1.7e7 in a tap now, again ~0.85x per sphere at 55 296.  A
+1.2e7 at rest and 1.7e7 in a tap now, ~0.9x per sphere at 55 296.  A
 segment given in hours is sized from these rates, and a SLURM job's limit is twice
 the estimate plus 10 minutes, so an estimate on the slow side keeps jobs inside
 their limits on slower or busier nodes and large beds; raising it would also
