@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from simcore.dem.laws import cube_root, walton_braun_normal, walton_braun_energy, walton_tangential
+from simcore.dem.laws import cube_root, walton_braun_normal, walton_braun_energy, walton_tangential, T_FLAG
 from simcore.dem import Material, shortest_collision_time, collision_time
 
 from dem_helpers import small_sim, run_until
@@ -314,8 +314,8 @@ def test_the_contact_list_follows_the_laws_contact_by_contact_through_reversals_
                 fn, s["am"], s["th"] = 0.0, 0.0, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             am = C._history_out(H, c, record)
             assert am == pytest.approx(s["am"], rel=1e-9, abs=1e-18)
-            assert record[5] == s["th"][5]                                  # the branch flag exactly
-            assert record[:5] == pytest.approx(s["th"][:5], rel=1e-7, abs=1e-9 * mu * k1 * d * 1e-3)
+            assert record[T_FLAG] == s["th"][T_FLAG]                        # the branch flag exactly
+            assert record[:T_FLAG] == pytest.approx(s["th"][:T_FLAG], rel=1e-7, abs=1e-9 * mu * k1 * d * 1e-3)
             f = np.array([B[C.C_FX + c], B[C.C_FY + c], B[C.C_FZ + c]])
             assert f == pytest.approx(fn * n + np.array(s["th"][:3]), rel=1e-7, abs=1e-9)
             flags.add((s["th"][5], alpha > 0.0))
