@@ -248,6 +248,68 @@ def test_a_trial_too_close_to_contact_for_the_fixed_point_copy_is_decided_in_flo
     assert np.array_equal(pos[i], before) == overlap
 
 
+@settings(max_examples=150, deadline=None)
+@given(length=st.floats(3.9, 300.0), x0=st.floats(0.0, 1.0), z0=st.floats(0.0, 1.0), height=st.floats(0.0, 60.0),
+       angle=st.floats(0.0, 2.0 * math.pi), log_gap=st.floats(-10.0, -4.0), inside=st.booleans())
+def test_a_trial_at_a_partner_near_contact_is_decided_as_in_float64_in_any_box(length, x0, z0, height, angle,
+                                                                                log_gap, inside):
+    """A partner 1 -+ 10^log_gap from the trial point, anywhere in boxes from 3.9 d to 300 d
+    wide and at heights up to 60 d (fixed-point scales 2^20 to 2^26, bands 3.8e-6 to 6e-8):
+    inside the band the float64 recheck decides, outside it the exact integer distance."""
+    delta = 0.02
+    seed, i, step = _first_trial(40, delta)
+    pos = np.zeros((2, 3))
+    pos[i] = [x0 * length, 0.5 + delta + height, z0 * length]
+    pos[i, 0] %= length
+    pos[i, 2] %= length
+    trial = pos[i] + step
+    trial[0] %= length
+    trial[2] %= length
+    gap = (-1.0 if inside else 1.0) * 10.0 ** log_gap
+    pos[1 - i] = [(trial[0] + (1.0 + gap) * math.cos(angle)) % length, trial[1],
+                  (trial[2] + (1.0 + gap) * math.sin(angle)) % length]
+    overlap = _brute_force_overlaps(pos, i, *trial, length, length)
+    assert overlap == inside
+    skin = row_skin(delta)
+    rows = build_neighbour_rows(pos, length, length, skin)
+    words = pcg64_load(stage_rng(seed, 1))
+    jumps = mc.row_jumps(words, 4)
+    mc_steps_rows(pos, rows, words, jumps, 4, 1, delta, math.inf, np.zeros(2, dtype=np.int64), 10**9, 1.0, 0.5,
+                  1e-3, length, length, skin, mc.ROW_MARGIN)
+    assert np.array_equal(pos[i], trial) == (not overlap)
+
+
+def test_rounding_errors_that_add_up_in_all_three_coordinates_stay_inside_the_band():
+    """The worst case of the fixed-point band: a partner just beyond contact along (1, 1, 1),
+    every coordinate of the trial point rounded up and every one of the partner's copy
+    rounded down by nearly half a unit, so the integer distance is short by ~sqrt(3)
+    units and the squared one by ~2 sqrt(3) / 2^k.  The truth is no overlap, the copies say
+    0.7 / 2^k inside it: the band sends it to the float64 recheck, and a band of 0.5 / 2^k
+    fails this test."""
+    delta, length = 0.02, 6.0
+    seed, i, step = _first_trial(40, delta)
+    pos = np.zeros((2, 3))
+    pos[1 - i] = [0.5, 0.5, 0.5]                     # placeholders, far enough for the scale
+    scale = build_neighbour_rows(pos, length, length, row_skin(delta))[6][ROW_SCALE]
+    trial = (np.floor(np.array([2.0, 1.0, 2.0]) * scale) + 0.501) / scale    # rounds up by 0.499
+    pos[i] = trial - step
+    trial = pos[i] + step                             # as the kernel forms it
+    units = math.ceil(scale / math.sqrt(3.0) - 0.998)       # per coordinate: the copies' distance, in units
+    pos[1 - i] = trial + (units + 0.998) / scale             # the partner's: truth just beyond contact
+    low = np.rint(pos[1 - i] * scale) - pos[1 - i] * scale
+    high = np.rint(trial * scale) - trial * scale
+    assert np.all(low < -0.49) and np.all(high > 0.49)          # the errors add up
+    copy_d2 = float(((np.rint(pos[1 - i] * scale) - np.rint(trial * scale)) ** 2).sum()) / scale ** 2
+    assert copy_d2 < 1.0 - 0.5 / scale < 1.0 <= ((pos[1 - i] - trial) ** 2).sum()
+    skin = row_skin(delta)
+    rows = build_neighbour_rows(pos, length, length, skin)
+    assert rows[6][ROW_SCALE] == scale
+    words = pcg64_load(stage_rng(seed, 1))
+    mc_steps_rows(pos, rows, words, mc.row_jumps(words, 4), 4, 1, delta, math.inf, np.zeros(2, dtype=np.int64),
+                  10**9, 1.0, 0.5, 1e-3, length, length, skin, mc.ROW_MARGIN)
+    assert np.array_equal(pos[i], trial)             # no overlap: the move is made
+
+
 def _settle_both_ways(pos, params, seed, monkeypatch):
     rows_pos, cells_pos = pos.copy(), pos.copy()
     rows_rng, cells_rng = stage_rng(seed, 1), stage_rng(seed, 1)
