@@ -409,10 +409,11 @@ def _candidates(pos, geom, count, members, cell_of, rc, half):
 def _row_storage(e_total):
     """hd (float64, 2 per entry) and ent = meta (int32, e_total x 4): views of one numpy
     allocation of 16-byte entries starting on a cache line; and nbr (int32).  Why one
-    numpy allocation: a trial reads a random row and an accepted move writes ~13 more, so on large beds nearly every access missed the TLB with 4 KiB
-    pages.  numpy's allocator asks the kernel for transparent huge pages for blocks of
-    4 MiB and more (madvise), which the rows reach from about 10 000 spheres on (16 B per
-    entry, ~25 entries per sphere); numba's allocator does not (docs/MODELS.md, MC cost)."""
+    numpy allocation: a trial reads a random row and an accepted move writes ~13 more, so
+    on large beds nearly every access missed the TLB with 4 KiB pages.  numpy's allocator
+    asks the kernel for transparent huge pages for blocks of 4 MiB and more (madvise),
+    which the rows reach from about 10 000 spheres on (16 B per entry, ~25 entries per
+    sphere); numba's allocator does not (docs/MODELS.md, MC cost)."""
     if e_total >= MAX_ENTRIES:
         raise ValueError(f"neighbour rows: {e_total} entries are more than the {MAX_ENTRIES} a back reference can name")
     buf = np.empty(16 * e_total + 64, dtype=np.uint8)
@@ -688,10 +689,10 @@ def prefetch_item(typingctx, arr, k):
 @_intrinsic
 def store_entry(typingctx, ent, e, x, y, z, m):
     """ent[e, :] = (x, y, z, m), four int32, as one 16-byte store (ent: the rows'
-    C-contiguous e_total x 4 int32 view).  An accepted
-    move rewrites its copy in ~9 partner rows: one store per row instead of three made the
-    reference tap 4.5 % faster (docs/MODELS.md, MC cost).  The store asks for no alignment
-    (the entries are 16-byte aligned, but a misaligned one must not fault)."""
+    C-contiguous e_total x 4 int32 view).  An accepted move rewrites its copy in ~9
+    partner rows: one store per row instead of three made the reference tap 4.5 % faster
+    (docs/MODELS.md, MC cost).  The store asks for no alignment (the entries are 16-byte
+    aligned, but a misaligned one must not fault)."""
     sig = _types.void(ent, e, _types.int32, _types.int32, _types.int32, _types.int32)
 
     def codegen(context, builder, signature, args):
