@@ -138,7 +138,7 @@ def _adapt_step(delta, w_steps, w_accepted, adapt_interval, adapt_acceptance, ad
     adapt_acceptance of its steps were accepted.  Returns (delta, w_steps, w_accepted).
     The kernels keep the counts in locals and store them to `window` once per call: a
     store per trial into the array, behind an accepted move's partner writes that miss
-    the cache, held up the MC rows kernel (55 296 spheres: 1.10x the rate without it)."""
+    the cache, held up the MC rows kernel (55 296 spheres: 1.12x the rate without it)."""
     w_steps += 1
     if w_steps == adapt_interval:
         if w_accepted < adapt_acceptance * adapt_interval:
