@@ -333,8 +333,7 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
                         sz = meta_shift_z(mk, lz) + wz
                         if abs(sx) > lx or abs(sz) > lz:
                             raise RuntimeError("MC neighbour rows: a pair's image moved two periods")
-                        meta[k, 3] = ent_meta(r, sx, sz)
-                        meta[r, 3] = ent_meta(k, -sx, -sz)
+                        meta[k, 3] = ent_meta(r, sx, sz)     # the partner's end: in the store below
                         ent[k, 0] = to_fixed(pos[j, 0] + sx, scale)
                         ent[k, 2] = to_fixed(pos[j, 2] + sz, scale)
                 pos[i, 0] = xn
@@ -346,8 +345,8 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
                 y_fixed = to_fixed(yn, scale)
                 for k in range(b + ROW_HEAD, e_end):
                     mk = meta[k, 3]
-                    # the partner's entry of this pair: this sphere's image in its frame, and
-                    # the meta it holds already
+                    # the partner's entry of this pair: this sphere's image in its frame, and its
+                    # meta (rev = k, the shift codes negated; new ones only if i changed frame)
                     store_entry(ent, meta_rev(mk), to_fixed(xn - meta_shift_x(mk, lx), scale), y_fixed,
                                 to_fixed(zn - meta_shift_z(mk, lz), scale), np.int32(reverse_meta(mk, k)))
         adapted, w_steps, w_acc = _adapt_step(delta, w_steps, w_acc, adapt_interval, adapt_acceptance, adapt_factor,
