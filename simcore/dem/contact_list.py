@@ -310,6 +310,13 @@ def _gather_block(B, q0, npair, mb, ci, cj, kin, yf, lx, lz):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _reach(c, npair, d, rad):
+    """The contact distance of lane c of a block whose first npair lanes are pairs: d for a
+    pair, d/2 = rad for the floor (a compare of the loop index, which vectorises)."""
+    return d if c < npair else rad
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _normal_and_slip(B, H, c, reach, rad, k1, k2, slip_dt):
     """Unit normal (j to i), overlap (reach - distance: reach is d for a pair, d/2 for
     the floor), Walton-Braun force, new alpha_max and the tangential slip increment
@@ -358,7 +365,7 @@ def _laws_block(B, H, mb, npair, d, rad, k1, k2, k0, mu, slip_dt):
     Touching lanes outside the regular case of the tangential law keep their old
     history and are marked (C_REG = 0) for `_laws_general`."""
     for c in range(mb):
-        nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, H, c, d if c < npair else rad,
+        nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, H, c, _reach(c, npair, d, rad),
                                                                   rad, k1, k2, slip_dt)
         otx = H[C_TX + c]
         oty = H[C_TY + c]
@@ -389,7 +396,7 @@ def _laws_general(B, H, mb, npair, d, rad, k1, k2, k0, mu, slip_dt):
     """Step 2, second part: the general tangential law where the regular case did not apply."""
     for c in range(mb):
         if B[C_REG + c] == 0.0:
-            nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, H, c, d if c < npair else rad,
+            nx, ny, nz, alpha, fn, am, sx, sy, sz = _normal_and_slip(B, H, c, _reach(c, npair, d, rad),
                                                                       rad, k1, k2, slip_dt)
             st = H[C_TMAG + c]
             tx, ty, tz, tm, ts, fl, sl = walton_tangential_irregular(
