@@ -318,6 +318,6 @@ def test_the_contact_list_follows_the_laws_contact_by_contact_through_reversals_
             assert record[:T_FLAG] == pytest.approx(s["th"][:T_FLAG], rel=1e-7, abs=1e-9 * mu * k1 * d * 1e-3)
             f = np.array([B[C.C_FX + c], B[C.C_FY + c], B[C.C_FZ + c]])
             assert f == pytest.approx(fn * n + np.array(s["th"][:3]), rel=1e-7, abs=1e-9)
-            flags.add((s["th"][5], alpha > 0.0))
+            flags.add((s["th"][T_FLAG], alpha > 0.0))
     # every state of the flag was met: increasing and decreasing while touching, 0 apart
     assert {(1.0, True), (-1.0, True), (0.0, False)} <= flags

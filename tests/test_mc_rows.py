@@ -221,6 +221,17 @@ def _first_trial(seed, delta):
         seed += 1
 
 
+def _run_first_trial(pos, seed, delta, length):
+    """Fresh rows of `pos` and the first trial of stream `seed` on them (beta = inf);
+    returns the rows."""
+    skin = row_skin(delta)
+    rows = build_neighbour_rows(pos, length, length, skin)
+    words = pcg64_load(stage_rng(seed, 1))
+    mc_steps_rows(pos, rows, words, mc.row_jumps(words, 4), 4, 1, delta, math.inf, np.zeros(2, dtype=np.int64),
+                  10**9, 1.0, 0.5, 1e-3, length, length, skin, mc.ROW_MARGIN)
+    return rows
+
+
 @pytest.mark.parametrize("side", [-1.0, 1.0])
 def test_a_trial_too_close_to_contact_for_the_fixed_point_copy_is_decided_in_float64(side):
     """The partner sits 1 +- 1e-9 from the trial position: both places round to one
@@ -235,15 +246,9 @@ def test_a_trial_too_close_to_contact_for_the_fixed_point_copy_is_decided_in_flo
     pos[1 - i] = [trial[0] + direction * (1.0 + side * 1e-9), trial[1], trial[2]]
     overlap = _brute_force_overlaps(pos, i, *trial, 6.0, 6.0)
     assert overlap == (side < 0)
-    skin = row_skin(delta)
-    rows = build_neighbour_rows(pos, 6.0, 6.0, skin)
-    scale = rows[6][ROW_SCALE]
-    assert np.rint(near[0] * scale) == np.rint(near[1] * scale)     # the copy cannot tell them apart
-    words = pcg64_load(stage_rng(seed, 1))
-    jumps = mc.row_jumps(words, 4)
     before = pos[i].copy()
-    mc_steps_rows(pos, rows, words, jumps, 4, 1, delta, math.inf, np.zeros(2, dtype=np.int64), 10**9, 1.0, 0.5,
-                  1e-3, 6.0, 6.0, skin, mc.ROW_MARGIN)
+    scale = _run_first_trial(pos, seed, delta, 6.0)[6][ROW_SCALE]
+    assert np.rint(near[0] * scale) == np.rint(near[1] * scale)     # the copy cannot tell them apart
     assert np.array_equal(pos[i], trial) == (not overlap)
     assert np.array_equal(pos[i], before) == overlap
 
@@ -270,12 +275,7 @@ def test_a_trial_at_a_partner_near_contact_is_decided_as_in_float64_in_any_box(l
                   (trial[2] + (1.0 + gap) * math.sin(angle)) % length]
     overlap = _brute_force_overlaps(pos, i, *trial, length, length)
     assert overlap == inside
-    skin = row_skin(delta)
-    rows = build_neighbour_rows(pos, length, length, skin)
-    words = pcg64_load(stage_rng(seed, 1))
-    jumps = mc.row_jumps(words, 4)
-    mc_steps_rows(pos, rows, words, jumps, 4, 1, delta, math.inf, np.zeros(2, dtype=np.int64), 10**9, 1.0, 0.5,
-                  1e-3, length, length, skin, mc.ROW_MARGIN)
+    _run_first_trial(pos, seed, delta, length)
     assert np.array_equal(pos[i], trial) == (not overlap)
 
 
@@ -301,12 +301,7 @@ def test_rounding_errors_that_add_up_in_all_three_coordinates_stay_inside_the_ba
     assert np.all(low < -0.49) and np.all(high > 0.49)          # the errors add up
     copy_d2 = float(((np.rint(pos[1 - i] * scale) - np.rint(trial * scale)) ** 2).sum()) / scale ** 2
     assert copy_d2 < 1.0 - 0.5 / scale < 1.0 <= ((pos[1 - i] - trial) ** 2).sum()
-    skin = row_skin(delta)
-    rows = build_neighbour_rows(pos, length, length, skin)
-    assert rows[6][ROW_SCALE] == scale
-    words = pcg64_load(stage_rng(seed, 1))
-    mc_steps_rows(pos, rows, words, mc.row_jumps(words, 4), 4, 1, delta, math.inf, np.zeros(2, dtype=np.int64),
-                  10**9, 1.0, 0.5, 1e-3, length, length, skin, mc.ROW_MARGIN)
+    assert _run_first_trial(pos, seed, delta, length)[6][ROW_SCALE] == scale
     assert np.array_equal(pos[i], trial)             # no overlap: the move is made
 
 
