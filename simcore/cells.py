@@ -648,14 +648,20 @@ def _swap_entries(e, f, ent, meta, nbr):
     _point_rev(f, f, meta)
 
 
+def _element_pointer(context, builder, signature, args, index):
+    """The address of the element of the intrinsic's array argument (args[0]) that
+    index(context, r) names, r its index argument (args[1]) as an intp."""
+    aryty = signature.args[0]
+    ary = context.make_array(aryty)(context, builder, args[0])
+    r = context.cast(builder, args[1], signature.args[1], _types.intp)
+    return _cgutils.get_item_pointer(context, builder, aryty, ary, index(context, r))
+
+
 def _prefetch_codegen(lines, index):
     """Code that asks the CPU to start loading `lines` cache lines from the element of
     the array argument that index(context, r) names; no effect on results."""
     def codegen(context, builder, signature, args):
-        aryty = signature.args[0]
-        ary = context.make_array(aryty)(context, builder, args[0])
-        r = context.cast(builder, args[1], signature.args[1], _types.intp)
-        ptr = _cgutils.get_item_pointer(context, builder, aryty, ary, index(context, r))
+        ptr = _element_pointer(context, builder, signature, args, index)
         i8p = _ir.IntType(8).as_pointer()
         base = builder.bitcast(ptr, i8p)
         i32 = _ir.IntType(32)
@@ -696,10 +702,8 @@ def store_entry(typingctx, ent, e, x, y, z, m):
     sig = _types.void(ent, e, _types.int32, _types.int32, _types.int32, _types.int32)
 
     def codegen(context, builder, signature, args):
-        aryty = signature.args[0]
-        ary = context.make_array(aryty)(context, builder, args[0])
-        r = context.cast(builder, args[1], signature.args[1], _types.intp)
-        ptr = _cgutils.get_item_pointer(context, builder, aryty, ary, [r, context.get_constant(_types.intp, 0)])
+        ptr = _element_pointer(context, builder, signature, args,
+                               lambda context, r: [r, context.get_constant(_types.intp, 0)])
         vec_t = _ir.VectorType(_ir.IntType(32), 4)
         vec = _ir.Constant(vec_t, _ir.Undefined)
         for lane, v in enumerate(args[2:6]):
