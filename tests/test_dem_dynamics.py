@@ -344,3 +344,23 @@ def test_512_bit_vectors_give_the_bits_of_256_bit_ones(tmp_path):
     assert runs["512"].files == runs["256"].files
     for key in runs["512"].files:
         assert np.array_equal(runs["512"][key], runs["256"][key]), key
+
+
+@pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="builds for baseline x86-64")
+def test_a_cpu_without_fma_gives_the_bits_of_this_one(tmp_path):
+    """The laws' fused multiply-adds are written out (`laws.fma`, LLVM's llvm.fma), so a run
+    has the same bits on every node of a cluster: one FMA instruction where the CPU has it,
+    libm's fma where it has not.  A build for baseline x86-64 (no FMA, no AVX, scalar code)
+    must give a settle and a tap bit for bit as this host's build.  Left to the compiler's
+    contraction (fastmath "contract"), only the host's build would fuse, and this fails."""
+    runs = {}
+    # this host's build from the project's kernel cache (compiled by the tests before), the
+    # baseline one into a cache of its own
+    for name, cpu in (("host", {}), ("baseline", {"NUMBA_CACHE_DIR": str(tmp_path / "cache"),
+                                                  "NUMBA_CPU_NAME": "x86-64", "NUMBA_CPU_FEATURES": ""})):
+        out = tmp_path / f"{name}.npz"
+        subprocess.run([sys.executable, "-c", _TAP_48, str(out)], env=dict(os.environ, **cpu), check=True)
+        runs[name] = np.load(out)
+    assert runs["host"].files == runs["baseline"].files
+    for key in runs["host"].files:
+        assert np.array_equal(runs["host"][key], runs["baseline"][key]), key

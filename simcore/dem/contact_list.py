@@ -58,7 +58,7 @@ import numpy as np
 from numba import njit
 
 from ..box import nearest_image, shift_code, code_shift
-from .laws import walton_tangential_irregular, walton_tangential_regular, T_MAG, T_STAR, T_FLAG
+from .laws import fma, walton_tangential_irregular, walton_tangential_regular, T_MAG, T_STAR, T_FLAG
 
 BLOCK = 1024            # lanes per block
 ROW = BLOCK + 8         # a row of a block, padded by one cache line: rows 8 KiB apart would all
@@ -324,7 +324,7 @@ def _normal_and_slip(B, H, c, reach, rad, k1, k2, slip_dt):
     dx = B[C_DX + c]
     dy = B[C_DY + c]
     dz = B[C_DZ + c]
-    r = math.sqrt(dx * dx + dy * dy + dz * dz)
+    r = math.sqrt(fma(dx, dx, fma(dy, dy, dz * dz)))
     inv_r = 1.0 / r
     nx = dx * inv_r
     ny = dy * inv_r
@@ -340,21 +340,21 @@ def _normal_and_slip(B, H, c, reach, rad, k1, k2, slip_dt):
     wx = B[C_WX + c]
     wy = B[C_WY + c]
     wz = B[C_WZ + c]
-    sx = (B[C_DVX + c] - rad * (wy * nz - wz * ny)) * slip_dt
-    sy = (B[C_DVY + c] - rad * (wz * nx - wx * nz)) * slip_dt
-    sz = (B[C_DVZ + c] - rad * (wx * ny - wy * nx)) * slip_dt
+    sx = fma(-rad, fma(wy, nz, -wz * ny), B[C_DVX + c]) * slip_dt
+    sy = fma(-rad, fma(wz, nx, -wx * nz), B[C_DVY + c]) * slip_dt
+    sz = fma(-rad, fma(wx, ny, -wy * nx), B[C_DVZ + c]) * slip_dt
     return nx, ny, nz, alpha, fn, am, sx, sy, sz
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _force_and_torque(B, c, fn, nx, ny, nz, tx, ty, tz, rad):
     """Total force on i (j gets the opposite) and R (n x T) (both spheres get minus it)."""
-    B[C_FX + c] = fn * nx + tx
-    B[C_FY + c] = fn * ny + ty
-    B[C_FZ + c] = fn * nz + tz
-    B[C_CX + c] = rad * (ny * tz - nz * ty)
-    B[C_CY + c] = rad * (nz * tx - nx * tz)
-    B[C_CZ + c] = rad * (nx * ty - ny * tx)
+    B[C_FX + c] = fma(fn, nx, tx)
+    B[C_FY + c] = fma(fn, ny, ty)
+    B[C_FZ + c] = fma(fn, nz, tz)
+    B[C_CX + c] = rad * fma(ny, tz, -nz * ty)
+    B[C_CY + c] = rad * fma(nz, tx, -nx * tz)
+    B[C_CZ + c] = rad * fma(nx, ty, -ny * tx)
 
 
 @njit(cache=True, error_model="numpy")

@@ -126,6 +126,20 @@ def _float_of(typingctx, i):
     return types.float64(types.int64), codegen
 
 
+@intrinsic
+def fma(typingctx, a, b, c):
+    """a b + c with one rounding (IEEE-754 fusedMultiplyAdd, LLVM's llvm.fma): the same
+    bits on every CPU, one instruction where the CPU has FMA, libm's fma where it has not.
+    Written out where the laws use it, never left to the compiler's contraction, which
+    fuses only on CPUs that have FMA: a run's bits would then depend on the node it ran on."""
+    if not all(isinstance(t, types.Float) and t.bitwidth == 64 for t in (a, b, c)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+    return types.float64(types.float64, types.float64, types.float64), codegen
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def cube_root(x):
     """x^(1/3) for x >= 0, to within 1e-14 relative, without a branch (libm's cbrt
@@ -147,9 +161,9 @@ def cube_root(x):
     # hi // 3 as a multiply-shift (exact for 0 <= hi < 2^32), plus the bias of the exponent
     y = _float_of((((hi * 0xAAAAAAAB) >> 33) + 0x2A9F7893) << 32)
     y3 = y * y * y
-    y = y * (y3 + 2.0 * x) / (2.0 * y3 + x)
+    y = y * fma(2.0, x, y3) / fma(2.0, y3, x)
     y3 = y * y * y
-    y = y * (y3 + 2.0 * x) / (2.0 * y3 + x)
+    y = y * fma(2.0, x, y3) / fma(2.0, y3, x)
     return y if normal else 0.0
 
 
@@ -174,8 +188,8 @@ def stiffness_factor(tmag, rstar, mu_n, increasing):
 @njit(cache=True, error_model="numpy", inline="always")
 def _in_tangent_plane(ax, ay, az, nx, ny, nz):
     """a - (a.n) n: the slip increment in the tangent plane."""
-    an = ax * nx + ay * ny + az * nz
-    return ax - an * nx, ay - an * ny, az - an * nz
+    an = fma(ax, nx, fma(ay, ny, az * nz))
+    return fma(-an, nx, ax), fma(-an, ny, ay), fma(-an, nz, az)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -185,23 +199,23 @@ def _tangential_update(ux, uy, uz, tmag, rstar, flag, k_branch, r_turn, mu_n, ds
     ds is already in the tangent plane.  Branch-free (selects only).
     Returns (tx, ty, tz, tmag, rstar, flag, sliding)."""
     # 3. the parallel increment of the force magnitude
-    dpar = -(dsx * ux + dsy * uy + dsz * uz)
+    dpar = -fma(dsx, ux, fma(dsy, uy, dsz * uz))
     # 4. turning point: T* takes the current force when the parallel slip reverses
     reverse = dpar * flag < 0.0
     rstar = r_turn if reverse else rstar
     flag = -flag if reverse else flag
     kt = k0 if reverse else k_branch
     # 6. update; crossing T = 0 continues the 1D law in the reversed direction
-    tpar = tmag + kt * dpar
+    tpar = fma(kt, dpar, tmag)
     cross = tpar < 0.0
     rstar = -rstar if cross else rstar
     flag = -flag if cross else flag
     # T = tpar u - K0 ds_perp, ds_perp = ds - (ds.u) u = ds + dpar u
-    tx = tpar * ux - k0 * (dsx + dpar * ux)
-    ty = tpar * uy - k0 * (dsy + dpar * uy)
-    tz = tpar * uz - k0 * (dsz + dpar * uz)
+    tx = fma(tpar, ux, -k0 * fma(dpar, ux, dsx))
+    ty = fma(tpar, uy, -k0 * fma(dpar, uy, dsy))
+    tz = fma(tpar, uz, -k0 * fma(dpar, uz, dsz))
     # 7. Coulomb limit; the cube-root law itself reaches mu N (with K_T -> 0): full sliding too
-    t2 = tx * tx + ty * ty + tz * tz
+    t2 = fma(tx, tx, fma(ty, ty, tz * tz))
     tm = math.sqrt(t2)
     capped = t2 > mu_n * mu_n
     sc = mu_n / tm if capped else 1.0
@@ -222,16 +236,16 @@ def walton_tangential_regular(tx, ty, tz, tmag, rstar, flag, normal_force, nx, n
     dsx, dsy, dsz = _in_tangent_plane(dsx, dsy, dsz, nx, ny, nz)
     # 1. rotate T into the tangent plane keeping |T|: u = (T - (T.n) n) / |T - (T.n) n|
     inv_t = 1.0 / tmag
-    tn = tx * nx + ty * ny + tz * nz
+    tn = fma(tx, nx, fma(ty, ny, tz * nz))
     c2 = tn * tn * inv_t * inv_t
-    s = inv_t * (1.0 + c2 * (0.5 + 0.375 * c2))      # 1/sqrt(1 - c2) / |T| to 4e-16
-    ux = (tx - tn * nx) * s
-    uy = (ty - tn * ny) * s
-    uz = (tz - tn * nz) * s
+    s = inv_t * fma(c2, fma(0.375, c2, 0.5), 1.0)      # 1/sqrt(1 - c2) / |T| to 4e-16
+    ux = fma(-tn, nx, tx) * s
+    uy = fma(-tn, ny, ty) * s
+    uz = fma(-tn, nz, tz) * s
     # 2., 5. bracket of the present branch, (mu N - flag |T|) / (mu N (1 - flag r*)), and
     # r_turn = |T| / (mu N), from one division
-    num = mu_n - flag * tmag
-    den = mu_n - flag * rstar * mu_n
+    num = fma(-flag, tmag, mu_n)
+    den = fma(-flag * rstar, mu_n, mu_n)
     inv = 1.0 / (den * mu_n)
     b = num * mu_n * inv
     b = (b if b < 1.0 else 1.0) if num > 0.0 else 0.0
@@ -269,16 +283,16 @@ def walton_tangential_irregular(tx, ty, tz, tmag, rstar, flag, normal_force, nx,
     if tmag > 0.0:
         # 1. rotate T into the tangent plane keeping |T|, exactly (a large turn of the normal)
         inv_t = 1.0 / tmag
-        tn = tx * nx + ty * ny + tz * nz
+        tn = fma(tx, nx, fma(ty, ny, tz * nz))
         c2 = tn * tn * inv_t * inv_t
         if c2 < 1.0:
             s = inv_t / math.sqrt(1.0 - c2)
         else:
             s = 0.0
             tmag = 0.0
-        ux = (tx - tn * nx) * s
-        uy = (ty - tn * ny) * s
-        uz = (tz - tn * nz) * s
+        ux = fma(-tn, nx, tx) * s
+        uy = fma(-tn, ny, ty) * s
+        uz = fma(-tn, nz, tz) * s
         # 2., 5. the stiffness of the present branch
         k_branch = k0 * cube_root(stiffness_factor(tmag, rstar, mu_n, flag > 0.0))
     if tmag == 0.0:
