@@ -186,10 +186,17 @@ def stiffness_factor(tmag, rstar, mu_n, increasing):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _split_at_plane(ax, ay, az, nx, ny, nz):
+    """a.n and a - (a.n) n: a vector's normal component and its part in the tangent plane."""
+    an = fma(ax, nx, fma(ay, ny, az * nz))
+    return an, fma(-an, nx, ax), fma(-an, ny, ay), fma(-an, nz, az)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _in_tangent_plane(ax, ay, az, nx, ny, nz):
     """a - (a.n) n: the slip increment in the tangent plane."""
-    an = fma(ax, nx, fma(ay, ny, az * nz))
-    return fma(-an, nx, ax), fma(-an, ny, ay), fma(-an, nz, az)
+    _, px, py, pz = _split_at_plane(ax, ay, az, nx, ny, nz)
+    return px, py, pz
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -236,12 +243,12 @@ def walton_tangential_regular(tx, ty, tz, tmag, rstar, flag, normal_force, nx, n
     dsx, dsy, dsz = _in_tangent_plane(dsx, dsy, dsz, nx, ny, nz)
     # 1. rotate T into the tangent plane keeping |T|: u = (T - (T.n) n) / |T - (T.n) n|
     inv_t = 1.0 / tmag
-    tn = fma(tx, nx, fma(ty, ny, tz * nz))
+    tn, px, py, pz = _split_at_plane(tx, ty, tz, nx, ny, nz)
     c2 = tn * tn * inv_t * inv_t
     s = inv_t * fma(c2, fma(0.375, c2, 0.5), 1.0)      # 1/sqrt(1 - c2) / |T| to 4e-16
-    ux = fma(-tn, nx, tx) * s
-    uy = fma(-tn, ny, ty) * s
-    uz = fma(-tn, nz, tz) * s
+    ux = px * s
+    uy = py * s
+    uz = pz * s
     # 2., 5. bracket of the present branch, (mu N - flag |T|) / (mu N (1 - flag r*)), and
     # r_turn = |T| / (mu N), from one division
     num = fma(-flag, tmag, mu_n)
@@ -283,16 +290,16 @@ def walton_tangential_irregular(tx, ty, tz, tmag, rstar, flag, normal_force, nx,
     if tmag > 0.0:
         # 1. rotate T into the tangent plane keeping |T|, exactly (a large turn of the normal)
         inv_t = 1.0 / tmag
-        tn = fma(tx, nx, fma(ty, ny, tz * nz))
+        tn, px, py, pz = _split_at_plane(tx, ty, tz, nx, ny, nz)
         c2 = tn * tn * inv_t * inv_t
         if c2 < 1.0:
             s = inv_t / math.sqrt(1.0 - c2)
         else:
             s = 0.0
             tmag = 0.0
-        ux = fma(-tn, nx, tx) * s
-        uy = fma(-tn, ny, ty) * s
-        uz = fma(-tn, nz, tz) * s
+        ux = px * s
+        uy = py * s
+        uz = pz * s
         # 2., 5. the stiffness of the present branch
         k_branch = k0 * cube_root(stiffness_factor(tmag, rstar, mu_n, flag > 0.0))
     if tmag == 0.0:
