@@ -28,7 +28,8 @@ import numpy as np
 import pandas as pd
 
 from analysis.store.cf import dotted_key
-from analysis.store.realization import INTENSITY_VARIABLES, code_version, flat_scene
+from analysis.store.provenance import code_version
+from analysis.store.realization import INTENSITY_VARIABLES, flat_scene
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS realizations (

@@ -28,6 +28,8 @@ import re
 
 import numpy as np
 
+from analysis.store.provenance import code_version
+
 CONVENTIONS = "CF-1.8"
 SEPARATOR = "__"
 _PART = re.compile(r"^[A-Za-z][A-Za-z0-9]*(_[A-Za-z0-9]+)*$")
@@ -173,7 +175,6 @@ def conform(ds, encoding=None, history=None):
     attrs["Conventions"] = CONVENTIONS
     if not attrs.get("history"):
         if history is None:
-            from analysis.store.realization import code_version
             history = f"written by taprelax {code_version()}"
         attrs["history"] = history
     ds.attrs = attrs

@@ -18,6 +18,8 @@ import time
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
+from analysis.store.cf import conform
+
 
 class OutputBusy(RuntimeError):
     """Another process holds the lock of the file this one wants to write."""
@@ -108,7 +110,6 @@ def set_aside(path, why):
 def write_atomic(ds, path, encoding=None):
     """An xarray Dataset as a CF-1.8 netCDF4 file (`encoding`: per-variable storage, e.g.
     compression); names, types and units are made CF-clean by analysis.store.cf.conform."""
-    from analysis.store.cf import conform
     ds, encoding = conform(ds, encoding)
     atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding))
 

@@ -27,19 +27,16 @@ requested taps are in ("partial" before, "failed" with a `reason` after a
 failed run).  Files of an older format are refused with a message that says
 how to regenerate them.
 """
-import functools
-import platform
 import re
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 import yaml
 
-import analysis
 from analysis.store import cf
 from analysis.store.files import write_atomic
+from analysis.store.provenance import code_version, library_versions
 from simcore.observables import MAX_CONTACTS
 
 CHECKPOINT_PREFIX = "checkpoint__"
@@ -105,29 +102,6 @@ def scheduled_profile_taps(scene, last_tap):
     sch = scene["observe"]["profiles"]
     extra = set(sch["taps"]) | _log_grid(int(sch["per_decade"]), top=last_tap)
     return sorted(set(range(min(int(sch["every_tap_until"]), last_tap) + 1)) | {k for k in extra if k <= last_tap})
-
-
-@functools.lru_cache(maxsize=1)   # one git call per process, not one per file written
-def code_version():
-    """The package version, plus the git commit when run from a checkout."""
-    here = Path(analysis.__file__).resolve().parent
-    try:
-        rev = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=here, capture_output=True,
-                             text=True, timeout=5)
-        if rev.returncode == 0 and rev.stdout.strip():
-            return f"{analysis.__version__}+g{rev.stdout.strip()}"
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return analysis.__version__
-
-
-@functools.lru_cache(maxsize=1)
-def library_versions():
-    import netCDF4
-    import numba
-    import scipy
-    return {"python": platform.python_version(), "numpy": np.__version__, "numba": numba.__version__,
-            "scipy": scipy.__version__, "xarray": xr.__version__, "netCDF4": netCDF4.__version__}
 
 
 def flat_scene(d, prefix=""):
