@@ -232,10 +232,13 @@ def test_segments_started_from_the_part_before_combine_to_one_run(tmp_path):
 
 
 def test_profiles_follow_their_schedule_and_per_tap_scalars_every_tap(tmp_path):
-    from analysis.store.realization import scheduled_profile_taps
-    scene = load(SMALL, ["observe.profiles={every_tap_until: 10, per_decade: 10, taps: [14]}"])
-    assert scheduled_profile_taps(scene, 30) == list(range(11)) + [13, 14, 16, 20, 25]
-    assert scheduled_profile_taps(load(SMALL), 10**5)[-5:] == [40000, 50000, 63000, 79000, 100000]
+    from analysis.store.profiles import profile_schedule
+    schedule = profile_schedule(load(SMALL, ["observe.profiles={every_tap_until: 10, per_decade: 10, taps: [14]}"]))
+    assert schedule.taps_up_to(30) == list(range(11)) + [13, 14, 16, 20, 25]
+    assert profile_schedule(load(SMALL)).taps_up_to(10**5)[-5:] == [40000, 50000, 63000, 79000, 100000]
+    for last in (6, 25, 79, 7900, 10**5):      # the list, the count and the test of one tap agree
+        kept = [k for k in range(last + 1) if schedule(k)]
+        assert schedule.taps_up_to(last) == kept and schedule.count_up_to(last) == len(kept)
     out = run(tmp_path, "r.nc", "--taps", "5", "--set", "observe.profiles={every_tap_until: 1, per_decade: 0, taps: [3]}")
     with xr.open_dataset(out) as ds:
         assert list(ds["profile_tap"].values) == [0, 1, 3] and ds.sizes["tap"] == 6

@@ -78,18 +78,10 @@ MC_STATE_BYTES_PER_PARTICLE = 2 * 3 * 8
 DEM_STATE_BYTES_PER_PARTICLE = 2200     # positions ... tangential histories of 32 partners (mostly zeros)
 
 
-def _profile_tap_count(scene, taps):
-    """How many of taps 0..taps keep their profiles (counted, not listed: taps may be 10^8)."""
-    from analysis.store.realization import _log_grid
-    sch = scene["observe"]["profiles"]
-    until = min(int(sch["every_tap_until"]), taps)
-    extra = set(sch["taps"]) | _log_grid(int(sch["per_decade"]), top=taps)
-    return until + 1 + len({k for k in extra if until < k <= taps})
-
-
 def realization_bytes(scene, taps):
     """Upper bound of the size (bytes) of one realization file of `taps` taps."""
     from analysis.config.build import profile_top
+    from analysis.store.profiles import profile_schedule
     n = scene["n_particles"]
     bins = int(math.ceil(profile_top(scene) / scene["observe"]["bin_width"]))
     per_tap = SCALARS_PER_TAP * 8
@@ -97,7 +89,7 @@ def realization_bytes(scene, taps):
         dr = scene["drive"]
         span = (dr["duration"] or 0.0) + max(dr["relax_time"], dr["relax_max"]) + 0.5 / dr["frequency"]
         per_tap += 2 * 8 * int(span / scene["record"]["series_interval"] + 2)
-    profiles = _profile_tap_count(scene, taps) * (2 * bins + 16) * 4
+    profiles = profile_schedule(scene).count_up_to(taps) * (2 * bins + 16) * 4
     snapshots = len([t for t in scene["observe"]["snapshots"] if t <= taps]) * n * 3 * 8
     return (taps + 1) * per_tap + profiles + snapshots + state_bytes(scene)
 

@@ -36,6 +36,7 @@ import yaml
 
 from analysis.store import cf
 from analysis.store.files import write_atomic
+from analysis.store.profiles import profile_schedule  # noqa: F401  (the runner's schedule of profile taps)
 from analysis.store.provenance import code_version, library_versions
 from simcore.observables import MAX_CONTACTS
 
@@ -75,33 +76,6 @@ INTENSITY_VARIABLES = {
 
 class RealizationFormatError(ValueError):
     """A file that is not a realization of this format; the message says how to regenerate it."""
-
-
-def _log_grid(per_decade, top=10**12):
-    """10^(j / per_decade) to two significant digits, j = 0, 1, ..., up to `top`."""
-    grid, j = set(), 0
-    while per_decade > 0 and 10.0 ** (j / per_decade) <= top:
-        grid.add(int(float(f"{10.0 ** (j / per_decade):.2g}")))
-        j += 1
-    return grid
-
-
-def profile_schedule(scene):
-    """A test tap -> bool: is tap k's profile kept?  Every tap up to `every_tap_until`,
-    then `per_decade` taps per decade (10^(j / per_decade) rounded to two significant
-    digits), plus the listed `taps`.  It depends on k alone, so a run continued or
-    split into segments keeps the same profiles as one long run."""
-    sch = scene["observe"]["profiles"]
-    until = int(sch["every_tap_until"])
-    extra = set(sch["taps"]) | _log_grid(int(sch["per_decade"]))
-    return lambda k: k <= until or k in extra
-
-
-def scheduled_profile_taps(scene, last_tap):
-    """The profile taps 0..last_tap of a scene's schedule."""
-    sch = scene["observe"]["profiles"]
-    extra = set(sch["taps"]) | _log_grid(int(sch["per_decade"]), top=last_tap)
-    return sorted(set(range(min(int(sch["every_tap_until"]), last_tap) + 1)) | {k for k in extra if k <= last_tap})
 
 
 def flat_scene(d, prefix=""):
