@@ -279,3 +279,27 @@ def test_a_failed_segment_is_recorded_and_the_next_one_says_why(tmp_path, monkey
     assert ds.attrs["status"] == "failed" and "the segment before failed" in ds.attrs["reason"]
     combined = runner.combine_files([first, second], tmp_path / "r.nc")
     assert combined.attrs["status"] == "failed" and list(combined["tap"].values) == [0, 1]
+
+
+def test_the_store_reads_beds_and_what_a_file_records(tmp_path):
+    from analysis.store import reading
+    out = run(tmp_path, "r.nc", "--taps", "2", "--seed", "4")          # mc_small keeps a snapshot of tap 0
+    last = reading.read_bed(out)
+    assert last.tap == 2 and last.positions.shape == (144, 3) and last.positions.dtype == np.float64
+    assert np.array_equal(last.positions, reading.final_positions(out))
+    with xr.open_dataset(out) as ds:
+        assert reading.snapshot_taps(ds) == [0]
+        assert np.array_equal(reading.read_bed(out, 0).positions, reading.snapshot_positions(ds, 0))
+    with pytest.raises(reading.TapNotRecorded) as exc:
+        reading.read_bed(out, 1)
+    assert exc.value.tap == 1 and exc.value.recorded == [0, 2]
+    assert reading.taps_done(out) == 2 and reading.recorded_seed(out) == 4
+    assert reading.recorded_scene(out)["n_particles"] == 144
+    assert reading.status_of(out) == ("complete", "")
+    per_tap = reading.complete_per_tap(out, ["nu"])
+    assert list(per_tap["tap"]) == [0, 1, 2] and per_tap["nu"].shape == (3,)
+    ens = reading.open_ensemble([out], [{"seed": 4}]).load()
+    assert ens["nu"].dims == ("seed", "tap") and "position" not in ens and "particle" not in ens.dims
+    assert not [v for v in ens.data_vars if v.startswith("checkpoint__")]
+    with pytest.raises(ValueError, match="listed twice"):
+        reading.open_ensemble([out, out], [{"seed": 4}, {"seed": 5}])

@@ -46,37 +46,27 @@ def observation_params(scene):
 def _read_bed(path, n, tap="last"):
     """(positions in d at `tap`, the file's dataset attributes, the tap read)."""
     from pathlib import Path
-    import xarray as xr
+    from analysis.store.reading import TapNotRecorded, read_bed
     if Path(path).exists() and not Path(path).is_file():
         raise SceneError(f"initial.path: {path} is not a regular file (a directory or device)")
     try:
-        with xr.open_dataset(path) as ds:
-            attrs = dict(ds.attrs)
-            last = int(attrs["taps_done"]) if "taps_done" in attrs else None
-            snaps = [int(t) for t in ds["snapshot"].values] if "snapshot" in ds.coords else []
-            recorded = sorted(set(snaps) | ({last} if last is not None else set()))
-            want = last if tap == "last" else int(tap)
-            if want is None or want == last:       # (a file without taps_done: its positions)
-                pos = np.array(ds["position"].values, dtype=np.float64)
-            elif want in snaps:
-                pos = np.array(ds["snapshot_position"].sel(snapshot=want).values, dtype=np.float64)
-            else:
-                raise SceneError(f"initial.tap: {path} holds no positions of tap {want}; the taps it recorded "
-                                 f"are {recorded} (observe.snapshots lists the taps a run keeps)")
+        bed = read_bed(path, tap)
     except FileNotFoundError:
         raise SceneError(f"initial.path: file not found: {path}") from None
     except KeyError:
         raise SceneError(f"initial.path: {path} has no 'position' variable") from None
-    except SceneError:
-        raise
+    except TapNotRecorded as exc:
+        raise SceneError(f"initial.tap: {path} holds no positions of tap {exc.tap}; the taps it recorded "
+                         f"are {exc.recorded} (observe.snapshots lists the taps a run keeps)") from None
     except (OSError, ValueError, RuntimeError) as exc:     # truncated, not netCDF, a directory
         raise SceneError(f"initial.path: {path} is not a readable realization file ({type(exc).__name__}: "
                          f"{str(exc)[:200]})") from None
+    pos, attrs = bed.positions, bed.attrs
     if pos.ndim != 2 or pos.shape != (n, 3):
         raise SceneError(f"initial.path: {path} holds {pos.shape[0]} spheres, the scene asks for {n}")
     if attrs.get("status") == "failed":
         raise SceneError(f"initial.path: {path} holds a failed run ({attrs.get('reason', 'no reason recorded')})")
-    return pos, attrs, want
+    return pos, attrs, bed.tap
 
 
 def initial_bed(scene):

@@ -16,6 +16,7 @@ from analysis.stats import intensity as I
 from analysis.stats import microstructure as M
 from analysis.stats.ensemble import point_label, summarize, swept_points
 from analysis.store.cf import attr_name
+from analysis.store.reading import last_tap, read_dataset
 
 SUMMARY_SUFFIXES = ("_mean", "_sigma", "_stderr")
 
@@ -169,7 +170,7 @@ def _voronoi_states(realization, snapshot, **kw):
     from analysis.stats.voronoi import snapshot_cells   # freud only where Voronoi is asked for
     first = snapshot_cells(realization, snapshot, **kw)
     states = [first]
-    if "position" in realization and int(realization["tap"].values[-1]) != first.attrs["tap"]:
+    if last_tap(realization) != first.attrs["tap"]:
         states.append(snapshot_cells(realization, "last", **kw))
     return states
 
@@ -183,8 +184,7 @@ def product_voronoi(ens, swept, realization_files=(), points=(), snapshot=None, 
     groups = {}
     for path, point in zip(realization_files, points):
         key = tuple(point[d] for d in swept)
-        with xr.open_dataset(path) as r:
-            r = r.load()
+        r = read_dataset(path)
         for cells in _voronoi_states(r, snapshot, floor_margin=floor_margin, surface_margin=surface_margin):
             groups.setdefault((key, int(cells.attrs["tap"])), []).append(cells)
     if not groups:

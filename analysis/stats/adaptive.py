@@ -23,6 +23,7 @@ import xarray as xr
 
 from analysis.config.sweep import rounds  # noqa: F401  (the seeds of each round)
 from analysis.stats.ensemble import standard_error
+from analysis.store.reading import complete_per_tap
 
 
 def describe(until):
@@ -60,13 +61,13 @@ def decide(files, until, max_seeds, next_exist=False):
     """The decision after a round: {seeds, error, met, hit_max, more, core_hours, files}."""
     nus, taps, wall, used = [], None, 0.0, []
     for f in files:
-        with xr.open_dataset(f) as ds:
-            if ds.attrs.get("status") != "complete":
-                continue
-            nus.append(ds["nu"].values.astype(float))
-            taps = ds["tap"].values
-            wall += float(ds["wall_time"].values.sum())
-            used.append(str(f))
+        per_tap = complete_per_tap(f, ("nu", "wall_time"))
+        if per_tap is None:
+            continue
+        nus.append(per_tap["nu"].astype(float))
+        taps = per_tap["tap"]
+        wall += float(per_tap["wall_time"].sum())
+        used.append(str(f))
     m = len(nus)
     error = quantity_error(np.array(nus), taps, until) if m >= 2 else math.inf
     if not math.isfinite(error):

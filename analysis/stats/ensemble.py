@@ -5,8 +5,9 @@ multi-file open, dask-backed) and stacks their per-tap variables into arrays
 with one dimension per swept parameter, then `seed`, then `tap`, e.g.
 nu(gamma, seed, tap); realizations with fewer taps are padded with NaN.
 `summarize` adds the ensemble mean, the population standard deviation
-sigma = sqrt(<(nu - <nu>)^2>) (SPEC "Ensembles"), the standard error of the
-mean sigma / sqrt(M - 1), and the steady-state test sigma < 0.001.
+sigma = sqrt(<(nu - <nu>)^2>), the standard error of the mean sigma / sqrt(M - 1),
+and the steady-state test sigma < 0.001.  The files are read through
+analysis.store.reading.
 """
 from pathlib import Path
 
@@ -15,29 +16,19 @@ import pandas as pd
 import xarray as xr
 
 from analysis.store.cf import units_attrs, units_of
+from analysis.store.reading import open_ensemble, read_series, status_of
+from analysis.store.realization import RealizationFormatError
 
 STEADY_SIGMA = 1e-3
-BULKY = ("position", "snapshot_position")   # per-particle data stays in the realization files
-SERIES = ("series_time", "series_nu")        # nu against time within taps, of varying length
-
-
-def _per_tap_only(ds):
-    drop = [v for v in ds.data_vars if v in BULKY or v.startswith("checkpoint__")]
-    return ds.drop_vars(drop).drop_dims([d for d in ("particle", "xyz", "snapshot") if d in ds.dims],
-                                        errors="ignore")
 
 
 def finished(files, table):
     """(files, table rows, missing) keeping the complete realizations; missing names the
     others, one line each: "path: status: reason"."""
-    from analysis.store.realization import FORMAT_VERSION, RealizationFormatError, open_realization
     keep, missing = [], []
     for k, f in enumerate(files):
         try:
-            with xr.open_dataset(f) as ds:
-                status, reason = ds.attrs.get("status", "unknown"), ds.attrs.get("reason", "")
-                if int(ds.attrs.get("format_version", 1)) != FORMAT_VERSION:
-                    open_realization(f)      # raises, saying how to regenerate it
+            status, reason = status_of(f)
         except (OSError, RealizationFormatError) as exc:
             status, reason = "unreadable", str(exc)
         if status == "complete":
@@ -52,31 +43,14 @@ def finished(files, table):
 def open_cube(files, points, keys=None):
     """files[i] is the realization at points[i] = {dim: value, ..., "seed": s}; keys maps a
     dim to its dotted scene key (gamma: tap.gamma), for its long name and units."""
-    by_path = {str(Path(f).resolve()): p for f, p in zip(files, points)}
-    if len(by_path) != len(files):
-        raise ValueError("the same realization file is listed twice")
-
-    def preprocess(ds):
-        point = by_path[str(Path(ds.encoding["source"]).resolve())]
-        ds = _per_tap_only(ds).drop_vars(SERIES, errors="ignore").drop_dims("sample", errors="ignore")
-        ds.attrs = {k: v for k, v in ds.attrs.items() if k in ("model", "n_particles", "code_version")}
-        return _name_points(ds.expand_dims({k: [v] for k, v in point.items()}), point, keys)
-
-    ds = xr.open_mfdataset([str(f) for f in files], preprocess=preprocess, combine="by_coords",
-                           join="outer", combine_attrs="drop_conflicts", engine="netcdf4",
-                           data_vars="all", coords="minimal", compat="override")
+    ds = open_ensemble(files, points, label=lambda ds, point: _name_points(ds, point, keys))
     ds.attrs["title"] = "taprelax ensemble cube: per-tap variables of realizations over swept parameters and seeds"
     return ds
 
 
 def series_cube(files, points, keys=None):
     """nu against time within taps, (swept..., seed, tap, sample), padded with NaN to the longest series."""
-    pieces = []
-    for f, point in zip(files, points):
-        with xr.open_dataset(f) as ds:
-            if "series_nu" not in ds:
-                raise ValueError(f"{f} has no time series (record.nu_time_series is off)")
-            pieces.append(ds[list(SERIES)].load())
+    pieces = [read_series(f) for f, _ in zip(files, points)]
     length = max(p.sizes["sample"] for p in pieces)
     padded = [p.pad(sample=(0, length - p.sizes["sample"])).assign_coords(sample=np.arange(length))
               .expand_dims({k: [v] for k, v in point.items()}) for p, point in zip(pieces, points)]
@@ -137,8 +111,8 @@ def initial_state(ds):
 
 def standard_error(sigma, count):
     """The standard error of the mean over seeds, sigma / sqrt(M - 1), NaN where M < 2
-    (SPEC "Ensembles"; sigma the population standard deviation of M seeds).  The one
-    place it is computed; for xarray and numpy operands alike."""
+    (sigma the population standard deviation of M seeds).  The one place it is
+    computed; for xarray and numpy operands alike."""
     if isinstance(count, (xr.DataArray, xr.Dataset)):
         return sigma / np.sqrt((count - 1).where(count > 1))
     return sigma / np.sqrt(np.where(count > 1, count - 1, np.nan))

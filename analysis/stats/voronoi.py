@@ -2,9 +2,9 @@
 
 Geometry.  Positions in units of d, y above the floor, x and z periodic over L_x, L_z.
 freud boxes are periodic in every direction, so the flat floor is honoured exactly by
-the mirror construction of SPEC "Observables": every sphere (x, y, z) gets an image
-(x, -y, z), the box is 2H high and periodic in y (H = highest centre + `top_gap`), and
-the first N cells are the real ones.  The bisector of a sphere and its own mirror image
+a mirror construction: every sphere (x, y, z) gets an image (x, -y, z), the box is
+2H high and periodic in y (H = highest centre + `top_gap`), and the first N cells are
+the real ones.  The bisector of a sphere and its own mirror image
 is the floor plane y = 0, and (periodically) the plane y = H, so the real cells tile the
 slab 0 <= y <= H exactly; a cell's faces shared with mirror images lie on these two
 planes and are counted as `wall_faces`, not as neighbours.
@@ -30,6 +30,7 @@ import xarray as xr
 from scipy.optimize import curve_fit
 
 from analysis.store.cf import attr_name, dotted_attrs, units_attrs
+from analysis.store.reading import final_positions, last_tap, recorded_seed, snapshot_positions, snapshot_taps
 from simcore.observables import SPHERE_VOLUME, free_surface_height
 
 
@@ -108,27 +109,41 @@ def bed_cells(positions, lx, lz, floor_margin=2.0, surface_margin=2.0, criterion
 
 
 def snapshot_cells(realization: xr.Dataset, snapshot=None, **kw):
-    """`bed_cells` of one snapshot of a realization file (`snapshot` = tap number; default:
-    the first snapshot; without snapshots, the final positions; "last": the final positions
-    `position`, the bed after the last tap)."""
+    """`bed_cells` of one bed of a realization dataset.
+
+    Parameters
+    ----------
+    realization : xarray.Dataset
+        A realization dataset (analysis.store.reading.read_dataset).
+    snapshot : int, None or "last"
+        A snapshot tap; None: the first snapshot, or the final positions when there are
+        no snapshots; "last": the final positions, the bed after the last tap.
+    **kw
+        Passed to `bed_cells` (margins in d, criterion).
+
+    Returns
+    -------
+    xarray.Dataset
+        The cells (`bed_cells`), with the tap of the bed and the realization's seed
+        (-1 when none is recorded) in its attributes.
+    """
     scene = dotted_attrs(realization.attrs)
     lx, lz = float(scene["box.lx"]), float(scene["box.lz"])
+    snapshots = snapshot_taps(realization)
     if isinstance(snapshot, str):
         if snapshot != "last":
             raise ValueError(f"snapshot must be a tap number, None or 'last', got {snapshot!r}")
-        tap = int(realization["tap"].values[-1])
-        pos = realization["position"].values
-    elif "snapshot_position" in realization:
-        tap = int(realization["snapshot"].values[0]) if snapshot is None else int(snapshot)
-        pos = realization["snapshot_position"].sel(snapshot=tap).values
+        tap, pos = last_tap(realization), final_positions(realization)
+    elif snapshots:
+        tap = snapshots[0] if snapshot is None else int(snapshot)
+        pos = snapshot_positions(realization, tap)
     else:
         if snapshot is not None:
             raise ValueError("the realization has no snapshots")
-        tap = int(realization["tap"].values[-1])
-        pos = realization["position"].values
+        tap, pos = last_tap(realization), final_positions(realization)
     ds = bed_cells(pos, lx, lz, **kw)
     ds.attrs["tap"] = tap
-    ds.attrs["seed"] = realization.attrs.get("seed", -1)
+    ds.attrs["seed"] = recorded_seed(realization, default=-1)
     return ds
 
 

@@ -288,13 +288,6 @@ def _pad_samples(ds, length):
     return ds.pad(sample=(0, extra), constant_values=np.nan) if extra else ds
 
 
-def final_positions(path):
-    """The final sphere centres (N, 3), in d, of a realization file.
-    Raises FileNotFoundError, or KeyError when the file holds no positions."""
-    with xr.open_dataset(path) as ds:
-        return np.array(ds["position"].values, dtype=np.float64)
-
-
 def state_of(ds):
     """The checkpoint {name: array} of a realization dataset: the state after its last tap."""
     checkpoint = {v[len(CHECKPOINT_PREFIX):]: ds[v].values for v in ds.data_vars if v.startswith(CHECKPOINT_PREFIX)}

@@ -1,0 +1,438 @@
+"""Reading realization files: what the rest of taprelax needs of them.
+
+The layout of a realization file (analysis.store.realization) is known here and
+there only; every other module reads a file, or a realization dataset, through
+these functions:
+
+- a bed, the sphere centres at one tap (`read_bed`, `bed_of`; the snapshots and
+  the final positions: `snapshot_taps`, `snapshot_positions`, `final_positions`);
+- what it records: `taps_done`, `last_tap`, `recorded_scene`, `recorded_seed`,
+  `status_of`; the whole file, loaded (`read_dataset`);
+- per-tap variables of one file (`complete_per_tap`), the time series within taps
+  (`read_series`), and the per-tap variables of many files as one lazily opened
+  ensemble (`open_ensemble`).
+
+Positions are in sphere diameters d, y above the floor.  A "source" is the path of
+a realization file or a dataset read from one.
+"""
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+import yaml
+
+from analysis.store.realization import CHECKPOINT_PREFIX, FORMAT_VERSION, open_realization
+
+PARTICLE_DATA = ("position", "snapshot_position")   # per-particle variables: not per tap
+PARTICLE_DIMS = ("particle", "xyz", "snapshot")
+SERIES = ("series_time", "series_nu")                # nu against time within taps, of varying length
+ENSEMBLE_ATTRS = ("model", "n_particles", "code_version")   # the attributes an ensemble keeps
+
+
+class TapNotRecorded(ValueError):
+    """A realization file holds no positions of the tap asked for.
+
+    Attributes
+    ----------
+    tap : int
+        The tap asked for.
+    recorded : list of int
+        The taps whose positions the file holds (its snapshots and its last tap).
+    """
+
+    def __init__(self, path, tap, recorded):
+        super().__init__(f"{path} holds no positions of tap {tap}; the taps it recorded are {recorded}")
+        self.tap, self.recorded = tap, recorded
+
+
+@dataclass(frozen=True)
+class Bed:
+    """The sphere centres of a realization at one tap.
+
+    Attributes
+    ----------
+    positions : numpy.ndarray
+        (N, 3) float64 sphere centres, in d, y above the floor.
+    tap : int or None
+        The tap they are of (None: a file that records no taps done, read for its positions).
+    attrs : dict
+        The file's global attributes (its scene is `recorded_scene(attrs)`).
+    """
+    positions: np.ndarray
+    tap: object
+    attrs: dict
+
+
+@contextmanager
+def _opened(source):
+    """The dataset of a source: opened lazily (and closed after) for a path, as it is for a dataset."""
+    if isinstance(source, xr.Dataset):
+        yield source
+    else:
+        with xr.open_dataset(source) as ds:
+            yield ds
+
+
+def _attrs_of(source):
+    if isinstance(source, dict):
+        return source
+    with _opened(source) as ds:
+        return dict(ds.attrs)
+
+
+def taps_done(source):
+    """The last tap a realization file (or part) holds.
+
+    Parameters
+    ----------
+    source : path, xarray.Dataset or dict
+        A realization file, a dataset read from one, or its global attributes.
+
+    Returns
+    -------
+    int or None
+        The last tap (taps); None when the file records none.
+    """
+    attrs = _attrs_of(source)
+    return int(attrs["taps_done"]) if "taps_done" in attrs else None
+
+
+def last_tap(ds):
+    """The last tap of a realization dataset, by its `tap` coordinate.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A realization dataset, or a bed written in its layout without its attributes.
+
+    Returns
+    -------
+    int
+        The last tap (taps).
+    """
+    return int(ds["tap"].values[-1])
+
+
+def read_dataset(path):
+    """A realization file as it is, loaded into memory; its format is not checked, so a
+    bed written in the realization layout by other tools reads too (`open_realization`
+    checks it).
+
+    Parameters
+    ----------
+    path : path
+        A netCDF file.
+
+    Returns
+    -------
+    xarray.Dataset
+    """
+    with xr.open_dataset(path) as ds:
+        return ds.load()
+
+
+def recorded_scene(source):
+    """The resolved scene a realization was run with (its `scene` attribute, YAML).
+
+    Parameters
+    ----------
+    source : path, xarray.Dataset or dict
+        A realization file, a dataset read from one, or its global attributes.
+
+    Returns
+    -------
+    dict
+        The nested scene; empty when the file records none.
+
+    Raises
+    ------
+    yaml.YAMLError
+        When the recorded scene is not valid YAML.
+    """
+    return yaml.safe_load(_attrs_of(source).get("scene", "")) or {}
+
+
+def recorded_seed(source, default=None):
+    """The seed a realization was run with.
+
+    Parameters
+    ----------
+    source : path, xarray.Dataset or dict
+        A realization file, a dataset read from one, or its global attributes.
+    default : optional
+        Returned when no seed is recorded (without it, KeyError is raised).
+
+    Returns
+    -------
+    int
+    """
+    attrs = _attrs_of(source)
+    if "seed" not in attrs and default is not None:
+        return default
+    return int(attrs["seed"])
+
+
+def snapshot_taps(ds):
+    """The taps whose positions a realization dataset keeps as snapshots.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A realization dataset (opened lazily or loaded).
+
+    Returns
+    -------
+    list of int
+        In the file's order (ascending); empty when it keeps none.
+    """
+    return [int(t) for t in ds["snapshot"].values] if "snapshot" in ds.coords else []
+
+
+def snapshot_positions(ds, tap):
+    """The sphere centres of the snapshot at `tap`.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A realization dataset.
+    tap : int
+        A snapshot tap (one of `snapshot_taps(ds)`).
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 3) sphere centres, in d, as stored.
+
+    Raises
+    ------
+    KeyError
+        When the dataset has no snapshot of that tap.
+    """
+    return ds["snapshot_position"].sel(snapshot=tap).values
+
+
+def final_positions(source):
+    """The sphere centres after the last tap of a realization.
+
+    Parameters
+    ----------
+    source : path or xarray.Dataset
+        A realization file or a dataset read from one.
+
+    Returns
+    -------
+    numpy.ndarray
+        (N, 3) float64 sphere centres, in d.
+
+    Raises
+    ------
+    FileNotFoundError
+        When there is no file at the path.
+    KeyError
+        When the file holds no positions.
+    """
+    with _opened(source) as ds:
+        return np.array(ds["position"].values, dtype=np.float64)
+
+
+def bed_of(ds, tap="last", path=None):
+    """The bed a realization dataset holds at `tap`.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A realization dataset.
+    tap : "last" or int
+        "last" or the last tap: the final positions; another tap: its snapshot.
+    path : optional
+        The file's name, for the message of TapNotRecorded.
+
+    Returns
+    -------
+    Bed
+
+    Raises
+    ------
+    TapNotRecorded
+        When the dataset holds no positions of that tap.
+    KeyError
+        When it holds no final positions.
+    """
+    last = taps_done(ds)
+    snaps = snapshot_taps(ds)
+    want = last if tap == "last" else int(tap)
+    if want is None or want == last:       # (a file without taps_done: its positions)
+        pos = final_positions(ds)
+    elif want in snaps:
+        pos = np.array(snapshot_positions(ds, want), dtype=np.float64)
+    else:
+        raise TapNotRecorded(path, want, sorted(set(snaps) | ({last} if last is not None else set())))
+    return Bed(pos, want, dict(ds.attrs))
+
+
+def read_bed(path, tap="last"):
+    """The bed a realization file holds at `tap` (the file is not checked for its format).
+
+    Parameters
+    ----------
+    path : path
+        A realization file (or part).
+    tap : "last" or int
+        "last" or the last tap: the final positions; another tap: its snapshot.
+
+    Returns
+    -------
+    Bed
+
+    Raises
+    ------
+    FileNotFoundError
+        When there is no file at the path.
+    TapNotRecorded
+        When the file holds no positions of that tap.
+    KeyError
+        When it holds no final positions.
+    OSError, ValueError, RuntimeError
+        When it is not a readable netCDF file (truncated, of another format).
+    """
+    with xr.open_dataset(path) as ds:
+        return bed_of(ds, tap, path)
+
+
+def status_of(path):
+    """The status a realization file records, after checking its format.
+
+    Parameters
+    ----------
+    path : path
+        A realization file.
+
+    Returns
+    -------
+    (str, str)
+        Its status ("complete", "partial", "failed"; "unknown" when it records none)
+        and the reason it failed ("" when none).
+
+    Raises
+    ------
+    RealizationFormatError
+        When the file is of another format version; the message says how to regenerate it.
+    OSError
+        When it cannot be read.
+    """
+    with xr.open_dataset(path) as ds:
+        status, reason = ds.attrs.get("status", "unknown"), ds.attrs.get("reason", "")
+        if int(ds.attrs.get("format_version", 1)) != FORMAT_VERSION:
+            open_realization(path)      # raises, saying how to regenerate it
+    return status, reason
+
+
+def complete_per_tap(path, names):
+    """Per-tap variables of a complete realization file.
+
+    Parameters
+    ----------
+    path : path
+        A realization file.
+    names : iterable of str
+        Per-tap variables (`nu`, `wall_time`, ...), each in the file's units.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray, or None
+        {"tap": tap numbers, name: values at those taps}; None when the file is not
+        complete (its variables are then not read).
+    """
+    with xr.open_dataset(path) as ds:
+        if ds.attrs.get("status") != "complete":
+            return None
+        return {"tap": ds["tap"].values, **{name: ds[name].values for name in names}}
+
+
+def read_series(path):
+    """The solids fraction against time within each tap (DEM, record.nu_time_series).
+
+    Parameters
+    ----------
+    path : path
+        A realization file.
+
+    Returns
+    -------
+    xarray.Dataset
+        `series_time` (s) and `series_nu` (1) over (tap, sample), loaded; NaN pads
+        the taps with fewer samples.
+
+    Raises
+    ------
+    ValueError
+        When the file has no time series.
+    """
+    with xr.open_dataset(path) as ds:
+        if "series_nu" not in ds:
+            raise ValueError(f"{path} has no time series (record.nu_time_series is off)")
+        return ds[list(SERIES)].load()
+
+
+def per_tap_only(ds):
+    """A realization dataset without its per-particle data, state and time series.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A realization dataset.
+
+    Returns
+    -------
+    xarray.Dataset
+        The variables over `tap` and `profile_tap` (and their coordinates).
+    """
+    drop = [v for v in ds.data_vars if v in PARTICLE_DATA or v.startswith(CHECKPOINT_PREFIX)]
+    ds = ds.drop_vars(drop).drop_dims([d for d in PARTICLE_DIMS if d in ds.dims], errors="ignore")
+    return ds.drop_vars(SERIES, errors="ignore").drop_dims("sample", errors="ignore")
+
+
+def open_ensemble(files, points, label=None):
+    """The per-tap variables of many realization files as one dataset, opened lazily.
+
+    Each realization gets a dimension of length one for every key of its point, so
+    the files combine by their coordinates into arrays over (point keys..., tap),
+    padded with NaN where a realization has fewer taps.  Only the attributes
+    model, n_particles and code_version are kept, and only where all files agree.
+
+    Parameters
+    ----------
+    files : sequence of path
+        Realization files, each listed once.
+    points : sequence of dict
+        points[i] = {dimension: value, ...} of files[i] (e.g. {"gamma": 0.25, "seed": 3}).
+    label : callable, optional
+        label(ds, point) -> ds, applied to each realization's dataset after its point's
+        dimensions are added (to give them long names and units).
+
+    Returns
+    -------
+    xarray.Dataset
+        Dask-backed.
+
+    Raises
+    ------
+    ValueError
+        When a file is listed twice.
+    """
+    by_path = {str(Path(f).resolve()): p for f, p in zip(files, points)}
+    if len(by_path) != len(files):
+        raise ValueError("the same realization file is listed twice")
+
+    def preprocess(ds):
+        point = by_path[str(Path(ds.encoding["source"]).resolve())]
+        ds = per_tap_only(ds)
+        ds.attrs = {k: v for k, v in ds.attrs.items() if k in ENSEMBLE_ATTRS}
+        ds = ds.expand_dims({k: [v] for k, v in point.items()})
+        return label(ds, point) if label else ds
+
+    return xr.open_mfdataset([str(f) for f in files], preprocess=preprocess, combine="by_coords",
+                             join="outer", combine_attrs="drop_conflicts", engine="netcdf4",
+                             data_vars="all", coords="minimal", compat="override")
