@@ -63,14 +63,15 @@ def test_both_models_follow_the_simulation_interface():
 def test_no_import_circle_between_the_analysis_layers():
     """Each layer imports only from the layers below it (README "Layout")."""
     order = ["store", "config", "run", "stats", "present", "workprecision"]
-    root = ROOT / "analysis"
-    for layer in order:
-        for f in (root / layer).glob("*.py"):
-            for node in ast.walk(ast.parse(f.read_text())):
-                if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("analysis."):
-                    target = node.module.split(".")[1]
-                    if target in order:
-                        assert order.index(target) <= order.index(layer), (f.name, node.module)
+
+    def layer(module):
+        parts = module.split(".")
+        return parts[1] if len(parts) > 2 and parts[1] in order else None
+
+    for module, targets in module_graph(ROOT, ("analysis",)).items():
+        for target in targets:
+            if layer(module) and layer(target):
+                assert order.index(layer(target)) <= order.index(layer(module)), (module, target)
 
 
 def module_graph(root, packages=PACKAGES):
