@@ -57,6 +57,7 @@ INTENSITY = INTENSITY_VARIABLES
 
 
 def sha256(path):
+    """The SHA-256 of the content of the file `path`, as 64 hexadecimal digits (str)."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
@@ -87,9 +88,25 @@ class CatalogError(ValueError):
 
 
 class Catalog:
+    """The results database at `path` (an SQLite file).
+
+    Parameters
+    ----------
+    path : path
+        The database file; the paths of the files it records are stored relative to
+        its folder.
+    create : bool
+        Create it (and its tables) when missing; False: it must exist already, so a
+        query never creates an empty database nor adds tables to a foreign one.
+
+    Raises
+    ------
+    CatalogError
+        When `path` is a folder, not a regular file, missing (create=False), not an
+        SQLite database or not a taprelax catalog.
+    """
+
     def __init__(self, path="results/catalog.sqlite", create=True):
-        """The catalog at `path`; create=False: it must exist already (queries never
-        create an empty database, nor add tables to a foreign one)."""
         self.path = Path(path)
         if str(path) == "" or self.path.is_dir():
             raise CatalogError(f"results database {str(path)!r} is a directory, not an SQLite file")
@@ -138,7 +155,24 @@ class Catalog:
         return (self.path.resolve().parent / key).resolve()
 
     def start(self, path, scene, seed, taps, sweep=None, swept=(), taps_done=None):
-        """A job starts on the realization `path` (taps_done: taps already in earlier segments)."""
+        """Register the realization `path` as "running": a job starts on it.
+
+        Parameters
+        ----------
+        path : path
+            The realization file.
+        scene : mapping
+            Its resolved scene (every parameter but seed and taps is recorded).
+        seed : int
+        taps : int
+            Taps requested.
+        sweep : str, optional
+            The sweep it belongs to.
+        swept : iterable of str
+            The dotted keys of its swept parameters (its point).
+        taps_done : int, optional
+            Taps already in earlier segments (None or negative: none).
+        """
         flat = flat_scene({k: v for k, v in scene.items() if k not in ("seed", "taps")})
         point = {k: flat.get(k) for k in swept}
         done = None if taps_done is None or taps_done < 0 else int(taps_done)
@@ -150,13 +184,22 @@ class Catalog:
                         done, code_version(), _now()))
 
     def progress(self, path, taps_done):
-        """A segment of the realization `path` finished: 'partial' with its taps done."""
+        """A segment of the realization `path` finished: "partial", `taps_done` (int) the last tap done."""
         with closing(self._connect()) as db, db:
             db.execute("UPDATE realizations SET status='partial', taps_done=?, updated=? WHERE path=?",
                        (int(taps_done), _now(), self._key(path)))
 
     def complete(self, path):
-        """Record a realization file that is in place; its status is read from the file itself."""
+        """Record a realization file that is in place; its status is read from the file itself.
+
+        Also records its taps done, wall time (s), code version, SHA-256 and tap
+        intensity (`intensity_of`).
+
+        Parameters
+        ----------
+        path : path
+            The realization file.
+        """
         import xarray as xr
         with xr.open_dataset(path) as ds:
             status = ds.attrs.get("status", "unknown")
@@ -171,8 +214,17 @@ class Catalog:
                        (status, taps_done, wall, code, sha256(path), _now(), *intensity.values(), self._key(path)))
 
     def failed(self, path, reason, segment=None):
-        """The realization `path` failed; `segment`: the job output whose own run failed
-        (its failure count grows, which makes the workflow retry that job)."""
+        """Record that the realization `path` failed.
+
+        Parameters
+        ----------
+        path : path
+        reason : str
+            Why (its first 2000 characters are kept).
+        segment : path, optional
+            The job output whose own run failed: its failure count grows, which makes
+            the workflow retry that job.
+        """
         with closing(self._connect()) as db, db:
             db.execute("UPDATE realizations SET status='failed', reason=?, updated=? WHERE path=?",
                        (str(reason)[:2000], _now(), self._key(path)))
@@ -182,19 +234,42 @@ class Catalog:
                            (self._key(segment), str(reason)[:2000], _now()))
 
     def failure_counts(self):
-        """{absolute path of a job output: how often its job failed}."""
+        """How often the job of each job output failed.
+
+        Returns
+        -------
+        dict
+            {absolute path of the job output: failures}.
+        """
         with closing(self._connect()) as db:
             rows = db.execute("SELECT path, count FROM failures").fetchall()
         return {str(self._file(p)): int(c) for p, c in rows}
 
     def dataset(self, path, kind, sweep=None, n_inputs=0):
+        """Record a derived dataset (an ensemble cube, a figure dataset) with its SHA-256.
+
+        Parameters
+        ----------
+        path : path
+        kind : str
+            What it is (an analysis kind, "ensemble", ...).
+        sweep : str, optional
+        n_inputs : int
+            The number of files it was made from.
+        """
         with closing(self._connect()) as db, db:
             db.execute("INSERT OR REPLACE INTO datasets VALUES (?, ?, ?, ?, ?, ?, ?)",
                        (self._key(path), kind, sweep, int(n_inputs), sha256(path), code_version(), _now()))
 
     def record_file(self, path):
-        """Record the SHA-256, size and modification time of a file the workflow wrote (a
-        segment or a realization), so that a later run can tell it was changed or truncated."""
+        """Record the SHA-256, size and modification time of a file the workflow wrote, so
+        that a later run can tell it was changed or truncated.
+
+        Parameters
+        ----------
+        path : path
+            A segment or a realization file.
+        """
         self._record_files([path])
 
     def _record_files(self, paths):
@@ -212,8 +287,8 @@ class Catalog:
             db.executemany("INSERT OR REPLACE INTO files VALUES (?, ?, ?, ?, ?)", rows)
 
     def holds_run_file(self, path):
-        """Whether `path` is a realization or a segment this catalog records: what runs wrote,
-        which no export may overwrite (derived datasets can be made again)."""
+        """Whether `path` is a realization or a segment this catalog records (bool): what runs
+        wrote, which no export may overwrite (derived datasets can be made again)."""
         key = self._key(path)
         with closing(self._connect()) as db:
             for table in ("realizations", "files"):
@@ -228,7 +303,19 @@ class Catalog:
         """{path: why} for the existing files among `paths` that differ from what was recorded
         when they were written (SHA-256; hashed only when the size or modification time
         changed).  A file with no record is checked by `readable(path)` (None when it is
-        fine, else why not) and then recorded; so is a file whose content is unchanged."""
+        fine, else why not) and then recorded; so is a file whose content is unchanged.
+
+        Parameters
+        ----------
+        paths : iterable of path
+        readable : callable, optional
+            readable(path) -> None or why the file cannot be used.
+
+        Returns
+        -------
+        dict
+            {pathlib.Path: why it is damaged}.
+        """
         with closing(self._connect()) as db:
             tables = _tables(db)
             files = ({k: (c, s, m) for k, c, s, m in db.execute("SELECT path, checksum, size, mtime_ns FROM files")}
@@ -260,14 +347,21 @@ class Catalog:
         return bad
 
     def set_status(self, path, status, reason=None):
-        """Mark the realization `path` (if the catalog has it) e.g. 'missing' or 'modified'."""
+        """Set the status (str, e.g. "missing" or "modified") and the reason (str or None)
+        of the realization `path`, if the catalog has it."""
         with closing(self._connect()) as db, db:
             db.execute("UPDATE realizations SET status=?, reason=?, updated=? WHERE path=?",
                        (status, reason, _now(), self._key(path)))
 
     def sync(self):
         """Re-check every complete row against its file: gone -> 'missing', changed -> 'modified';
-        remove the temporary files killed writers left beside the files the catalog knows."""
+        remove the temporary files killed writers left beside the files the catalog knows.
+
+        Returns
+        -------
+        int
+            The number of rows whose status changed.
+        """
         from analysis.store.files import clean_stale_tmp
         with closing(self._connect()) as db:
             tables = _tables(db)
@@ -289,7 +383,28 @@ class Catalog:
     def realizations(self, model=None, sweep=None, status=None, where=None, columns=None):
         """Realizations as a DataFrame; `where` = {dotted scene key or INTENSITY column: value}
         (numbers match to 1e-9 relative; an INTENSITY column not yet filled falls back to the
-        scene key of that name, e.g. epsilon -> drive.epsilon)."""
+        scene key of that name, e.g. epsilon -> drive.epsilon).
+
+        Parameters
+        ----------
+        model, sweep, status : str or list of str, optional
+            Keep the rows with this value (or one of these values).
+        where : dict, optional
+            {dotted scene key, its attribute name, its unambiguous last part or an
+            INTENSITY column: value}.
+        columns : list of str, optional
+            The columns to return (catalog columns, INTENSITY columns or scene keys).
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per realization, by path (absolute), with its swept parameters as columns.
+
+        Raises
+        ------
+        CatalogError
+            When the database cannot be read or a key is unknown.
+        """
         query, args = "SELECT * FROM realizations WHERE 1=1", []
         for col, val in (("model", model), ("sweep", sweep), ("status", status)):
             if isinstance(val, (list, tuple)):
@@ -337,14 +452,34 @@ class Catalog:
         return df
 
     def points(self, paths):
-        """{path: {swept scene key: value}} of the given realizations."""
+        """The swept points of the given realizations.
+
+        Parameters
+        ----------
+        paths : iterable of path
+
+        Returns
+        -------
+        dict
+            {path: {swept dotted scene key: value}}.
+        """
         with closing(self._connect()) as db:
             rows = dict(db.execute("SELECT path, point FROM realizations").fetchall())
         return {p: json.loads(rows[self._key(p)]) for p in paths}
 
     def adaptive_decision(self, sweep, point, round_, decision):
         """The decision after round `round_` of an adaptive point (analysis.stats.adaptive):
-        seeds used, error reached, whether the target is met or the point hit `max`."""
+        seeds used, error reached, whether the target is met or the point hit `max`.
+
+        Parameters
+        ----------
+        sweep, point : str
+            The sweep and the point's label.
+        round_ : int
+        decision : dict
+            As analysis.stats.adaptive.decide returns it (error: standard error, 1;
+            core_hours: h).
+        """
         error = decision["error"] if math.isfinite(decision["error"]) else None
         with closing(self._connect()) as db, db:
             db.executescript(SCHEMA)      # a catalog made before adaptive sweeps existed
@@ -355,7 +490,8 @@ class Catalog:
 
     def adaptive_points(self, sweep=None):
         """The adaptive points as a DataFrame: sweep, point, round, seeds, error, target, met,
-        hit_max (the point stopped at `max` without meeting its target), more, core_hours."""
+        hit_max (the point stopped at `max` without meeting its target), more, core_hours
+        (h); only those of `sweep` (str) when it is given."""
         with closing(self._connect()) as db:
             tables = _tables(db)
             if "adaptive" not in tables:
@@ -367,6 +503,7 @@ class Catalog:
             return pd.read_sql_query(query + " ORDER BY sweep, point", db, params=args)
 
     def datasets(self):
+        """The derived datasets recorded (`dataset`), by absolute path, as a pandas.DataFrame."""
         with closing(self._connect()) as db:
             df = pd.read_sql_query("SELECT * FROM datasets ORDER BY path", db)
         df["path"] = [str(self._file(p)) for p in df["path"]]
@@ -374,8 +511,19 @@ class Catalog:
 
 
 def intensity_of(ds):
-    """{INTENSITY column: value at tap 1} of a realization dataset; None where the file
-    has no such variable or no tap 1."""
+    """The tap intensity of a realization dataset in every convention, at tap 1.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A realization dataset.
+
+    Returns
+    -------
+    dict
+        {INTENSITY column: value in the variable's units}; None where the file has no
+        such variable, no tap 1 or a value that is not finite.
+    """
     out = {}
     for column, names in INTENSITY.items():
         value = None

@@ -44,7 +44,22 @@ NONDIMENSIONAL = {"d": "d", "d^2": "d^2", "d^3": "d^3", "d^-3": "d^-3", "m g d":
 
 
 def attr_name(key):
-    """The CF attribute name of a dotted key: `tap.gamma` -> `tap__gamma`."""
+    """The CF attribute name of a dotted key: `tap.gamma` -> `tap__gamma`.
+
+    Parameters
+    ----------
+    key : str
+        A dotted key; each part letters, digits and single underscores, starting with a letter.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    ValueError
+        When a part cannot be part of a reversible CF name.
+    """
     parts = str(key).split(".")
     bad = [p for p in parts if not _PART.match(p)]
     if bad:
@@ -54,12 +69,42 @@ def attr_name(key):
 
 
 def dotted_key(name):
-    """The dotted key of a CF attribute name: `tap__gamma` -> `tap.gamma` (inverse of attr_name)."""
+    """The dotted key of a CF attribute name: `tap__gamma` -> `tap.gamma` (inverse of attr_name).
+
+    Parameters
+    ----------
+    name : str
+        A CF attribute name.
+
+    Returns
+    -------
+    str
+    """
     return str(name).replace(SEPARATOR, ".")
 
 
 def get(attrs, key, *default):
-    """attrs[attr_name(key)]: an attribute by its dotted key (default, when given, if it is absent)."""
+    """An attribute by its dotted key: attrs[attr_name(key)].
+
+    Parameters
+    ----------
+    attrs : mapping
+        A file's (or variable's) attributes.
+    key : str
+        A dotted key (`tap.gamma`).
+    default : optional
+        Returned when the attribute is absent.
+
+    Returns
+    -------
+    object
+        The attribute's value.
+
+    Raises
+    ------
+    KeyError
+        When it is absent and no default is given.
+    """
     name = attr_name(key)
     if name in attrs:
         return attrs[name]
@@ -69,12 +114,36 @@ def get(attrs, key, *default):
 
 
 def dotted_attrs(attrs):
-    """{dotted key: value} of a file's attributes (`tap__gamma` -> `tap.gamma`)."""
+    """A file's attributes by their dotted keys (`tap__gamma` -> `tap.gamma`).
+
+    Parameters
+    ----------
+    attrs : mapping
+        {CF attribute name: value}.
+
+    Returns
+    -------
+    dict
+        {dotted key: value}.
+    """
     return {dotted_key(k): v for k, v in attrs.items()}
 
 
 def flat_attrs(mapping, prefix=""):
-    """{CF attribute name: value} of a (nested) mapping, keys prefixed: ({"slope": 1}, "fit") -> fit__slope."""
+    """The CF attributes of a (nested) mapping: ({"slope": 1}, "fit") -> {"fit__slope": 1}.
+
+    Parameters
+    ----------
+    mapping : mapping
+        {key: value or nested mapping}.
+    prefix : str
+        A dotted key prefixed to every key ("" for none).
+
+    Returns
+    -------
+    dict
+        {CF attribute name: value}.
+    """
     out = {}
     for k, v in mapping.items():
         key = f"{prefix}.{k}" if prefix else str(k)
@@ -86,16 +155,40 @@ def flat_attrs(mapping, prefix=""):
 
 
 def units_attrs(units):
-    """The CF attributes of a quantity in `units`: {"units": "1", "nondimensional_unit": "d"} for
-    lengths (and powers) in sphere diameters and energies in m g d, else {"units": units}."""
+    """The CF unit attributes of a quantity in `units`.
+
+    Parameters
+    ----------
+    units : str
+        A unit as the code names it: UDUNITS ("s", "1") or one of NONDIMENSIONAL ("d",
+        "d^3", "m g d", "taps", ...).
+
+    Returns
+    -------
+    dict
+        {"units": "1", "nondimensional_unit": ...} for lengths (and powers) in sphere
+        diameters, energies in m g d and times in taps; else {"units": units}.
+    """
     if units in NONDIMENSIONAL:
         return {"units": "1", "nondimensional_unit": NONDIMENSIONAL[units]}
     return {"units": units}
 
 
 def units_of(attrs, default="1"):
-    """The unit attributes of a variable (`units` and, for quantities in d, `nondimensional_unit`),
-    to be given to what is derived from it (its ensemble mean, say); "d" is read as units_attrs("d")."""
+    """The unit attributes of a variable, to be given to what is derived from it (its ensemble mean, say).
+
+    Parameters
+    ----------
+    attrs : mapping
+        The variable's attributes.
+    default : str
+        The unit assumed when it has none.
+
+    Returns
+    -------
+    dict
+        `units` and, for quantities in d, `nondimensional_unit` ("d" is read as units_attrs("d")).
+    """
     if "units" not in attrs:
         return units_attrs(default)
     if attrs["units"] in NONDIMENSIONAL:
@@ -120,8 +213,26 @@ def _attrs(attrs):
 
 
 def storage_dtype(name, values):
-    """The CF-1.8 dtype of an integer array: int32 when it fits, else float64 when exact (< 2^53).
-    Raises OverflowError beyond that: a value is never wrapped or rounded."""
+    """The CF-1.8 storage type of an array: int32 for integers that fit, else float64 when exact.
+
+    Parameters
+    ----------
+    name : str
+        The variable's name, for the message.
+    values : array_like
+        Its values.
+
+    Returns
+    -------
+    numpy.dtype
+        The array's own dtype when it is not a 64-bit or unsigned integer; int32 when the
+        values fit; float64 when they are exact in it (|value| <= 2^53).
+
+    Raises
+    ------
+    OverflowError
+        Beyond 2^53: a value is never wrapped or rounded.
+    """
     values = np.asarray(values)
     if values.dtype.kind not in "iu" or values.dtype in (np.int8, np.int16, np.int32):
         return values.dtype
@@ -139,8 +250,23 @@ def storage_dtype(name, values):
 
 
 def conform(ds, encoding=None, history=None):
-    """(dataset, encoding) ready to be written as a CF-1.8 file; the input is not changed.
-    history: the `history` attribute when the dataset has none (default: taprelax and its version)."""
+    """A dataset and its encoding made ready to be written as a CF-1.8 file (the input is not changed).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Any dataset taprelax writes.
+    encoding : dict, optional
+        {variable: netCDF4 encoding}.
+    history : str, optional
+        The `history` attribute when the dataset has none (default: taprelax and its version).
+
+    Returns
+    -------
+    (xarray.Dataset, dict)
+        The dataset with CF names, types and units, text-valued axes as label variables,
+        and the encoding to write it with.
+    """
     import xarray as xr
     encoding = {k: dict(v) for k, v in (encoding or {}).items()}
     ds = ds.copy()
@@ -182,8 +308,19 @@ def conform(ds, encoding=None, history=None):
 
 
 def restore(ds):
-    """A dataset as written by `conform`, with its text-valued axes back as coordinates
-    (`xyz_label(xyz)` -> `xyz`), so it can be selected by label as before it was written."""
+    """A dataset as written by `conform`, with its text-valued axes back as coordinates.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A dataset read from a file `conform` prepared.
+
+    Returns
+    -------
+    xarray.Dataset
+        With `xyz_label(xyz)` back as the coordinate `xyz`, so it can be selected by
+        label as before it was written.
+    """
     for name in list(ds.coords):
         dim = name[: -len(LABEL_SUFFIX)] if name.endswith(LABEL_SUFFIX) else None
         if dim and ds[name].dims == (dim,) and dim not in ds.coords:
@@ -195,7 +332,19 @@ def restore(ds):
 
 
 def open_dataset(path, **kwargs):
-    """A taprelax file, loaded, with its text-valued axes restored (`restore`)."""
+    """A taprelax file, loaded, with its text-valued axes restored (`restore`).
+
+    Parameters
+    ----------
+    path : path
+        A netCDF file taprelax wrote (an ensemble cube, a figure dataset, ...).
+    **kwargs
+        Passed to xarray.open_dataset.
+
+    Returns
+    -------
+    xarray.Dataset
+    """
     import xarray as xr
     with xr.open_dataset(path, **kwargs) as ds:
         return restore(ds.load())

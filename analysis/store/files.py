@@ -31,9 +31,23 @@ def _tmp_pattern(name):
 
 
 def atomic(path, write):
-    """Call write(tmp) for a temporary path beside `path`, then rename it to `path`;
-    under the lock of `path` (unless this process holds it already), removing the stale
-    temporary files of `path` that killed writers left."""
+    """Write a file atomically: write(tmp) for a temporary path beside `path`, then rename it.
+
+    Runs under the lock of `path` (unless this process holds it already) and first
+    removes the stale temporary files of `path` that killed writers left.
+
+    Parameters
+    ----------
+    path : path
+        The file to write (its folder is made when missing).
+    write : callable
+        write(tmp) writes the whole file to the path `tmp`.
+
+    Raises
+    ------
+    OutputBusy
+        When another process holds the lock of `path`.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with (nullcontext() if os.path.abspath(lock_path(path)) in _HELD else locked(path)):
@@ -69,8 +83,22 @@ _TMP = re.compile(r"\.(?P<name>.+)\.\d+\.tmp[^/]*")
 
 
 def clean_stale_tmp(folder, recursive=True):
-    """Remove the temporary files in `folder` (and below it) that killed writers left (never
-    one that a live writer holds: the target's lock is taken first); returns the files removed."""
+    """Remove the temporary files that killed writers left in a folder, each said on stderr.
+
+    A temporary file whose target's lock a live writer holds is kept.
+
+    Parameters
+    ----------
+    folder : path
+        The folder (nothing happens when it is not one).
+    recursive : bool
+        Also the folders below it.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files removed.
+    """
     removed = []
     folder = Path(folder)
     if not folder.is_dir():
@@ -94,8 +122,20 @@ def clean_stale_tmp(folder, recursive=True):
 
 
 def set_aside(path, why):
-    """Rename the damaged file `path` to PATH.corrupt-TIME (never delete it) and say so
-    on stderr; returns the new path."""
+    """Set a damaged file aside: rename it to PATH.corrupt-TIME (never delete it), said on stderr.
+
+    Parameters
+    ----------
+    path : path
+        The damaged file.
+    why : str
+        What is wrong with it, for the warning.
+
+    Returns
+    -------
+    pathlib.Path
+        Its new path.
+    """
     path = Path(path)
     stamp = time.strftime("%Y%m%dT%H%M%S")
     new = path.with_name(f"{path.name}.corrupt-{stamp}")
@@ -108,17 +148,44 @@ def set_aside(path, why):
 
 
 def write_atomic(ds, path, encoding=None):
-    """An xarray Dataset as a CF-1.8 netCDF4 file (`encoding`: per-variable storage, e.g.
-    compression); names, types and units are made CF-clean by analysis.store.cf.conform."""
+    """Write an xarray Dataset as a CF-1.8 netCDF4 file, atomically.
+
+    Names, types and units are made CF-clean by analysis.store.cf.conform.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        The dataset.
+    path : path
+        The file to write.
+    encoding : dict, optional
+        {variable: netCDF4 encoding}: per-variable storage, e.g. compression.
+    """
     ds, encoding = conform(ds, encoding)
     atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding))
 
 
 def copy_atomic(src, dst):
+    """Copy the file `src` to `dst` atomically (`atomic`).
+
+    Parameters
+    ----------
+    src, dst : path
+        The file to copy and the file to write.
+    """
     atomic(dst, lambda tmp: shutil.copyfile(src, tmp))
 
 
 def write_text_atomic(path, text):
+    """Write a text file atomically (`atomic`).
+
+    Parameters
+    ----------
+    path : path
+        The file to write.
+    text : str
+        Its whole content.
+    """
     atomic(path, lambda tmp: Path(tmp).write_text(text))
 
 
@@ -126,15 +193,37 @@ _HELD = set()      # the locks this process holds (atomic writes under them take
 
 
 def lock_path(path):
+    """The lock file of `path`: .NAME.lock beside it.
+
+    Parameters
+    ----------
+    path : path
+
+    Returns
+    -------
+    pathlib.Path
+    """
     path = Path(path)
     return path.with_name(f".{path.name}.lock")
 
 
 @contextmanager
 def locked(path):
-    """Hold an exclusive lock on `path` (the file .NAME.lock beside it) while it is being
-    made; a second process asking for it fails at once with OutputBusy.  The lock is the
-    operating system's (flock), so a killed holder leaves no stale lock."""
+    """Hold an exclusive lock on `path` (the file .NAME.lock beside it) while it is being made.
+
+    The lock is the operating system's (flock), so a killed holder leaves no stale
+    lock; the lock file holds the holder's process id.
+
+    Parameters
+    ----------
+    path : path
+        The file to be made.
+
+    Raises
+    ------
+    OutputBusy
+        At once, when another process holds the lock.
+    """
     import fcntl
     lock = lock_path(path)
     lock.parent.mkdir(parents=True, exist_ok=True)

@@ -25,7 +25,8 @@ Files are written atomically (analysis.store.files), so a killed job never
 leaves a file that looks complete; `status` is "complete" only when all
 requested taps are in ("partial" before, "failed" with a `reason` after a
 failed run).  Files of an older format are refused with a message that says
-how to regenerate them.
+how to regenerate them.  This module writes the format; other modules read it
+through analysis.store.reading.
 """
 import re
 from pathlib import Path
@@ -79,8 +80,23 @@ class RealizationFormatError(ValueError):
 
 
 def flat_scene(d, prefix=""):
-    """{dotted key: value} of a nested scene (`tap.gamma`), in the scene's order: the names
-    of the file's attributes and of the catalog's parameters."""
+    """The parameters of a nested scene by their dotted keys, in the scene's order.
+
+    The dotted keys name the file's attributes (analysis.store.cf) and the catalog's
+    parameters.
+
+    Parameters
+    ----------
+    d : mapping
+        A nested scene ({"tap": {"gamma": 0.25}, ...}).
+    prefix : str
+        Prepended to every key (used by the recursion).
+
+    Returns
+    -------
+    dict
+        {dotted key: value}, e.g. {"tap.gamma": 0.25}.
+    """
     out = {}
     for k, v in d.items():
         if isinstance(v, dict):
@@ -104,10 +120,38 @@ def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpo
                   taps_requested, first_tap=0, reason=None):
     """Assemble a realization dataset (or a part) over taps first_tap .. first_tap + len(records) - 1.
 
-    records: one dict per tap of observables, diagnostics and wall_time; the
-    profile variables (SCHEDULED) only in the records of profile taps.
-    snapshots: {tap: positions in d}.  checkpoint: {name: array}: the state after
-    the last tap.  reason: why the run failed (status "failed")."""
+    Parameters
+    ----------
+    scene : mapping
+        The validated, resolved scene (stored as attributes and as YAML).
+    seed : int
+        The realization's seed.
+    records : list of dict
+        One dict per tap: the observables (OBSERVABLES, in their units), the
+        diagnostics and `wall_time` (s); the profile variables (SCHEDULED) only in
+        the records of profile taps.
+    y_centres : array_like
+        Profile bin centres, in d.
+    positions : array_like
+        (N, 3) sphere centres after the last tap, in d.
+    snapshots : dict
+        {tap: (N, 3) positions in d} of the snapshot taps.
+    checkpoint : dict
+        {name: array}: the model state after the last tap.
+    diagnostics : dict
+        {name: (units, long_name)} of the model's per-tap diagnostics.
+    taps_requested : int
+        Taps the realization is to have (its status is "complete" once they are in).
+    first_tap : int
+        The first tap of `records` (0 for a whole realization).
+    reason : str, optional
+        Why the run failed (status "failed").
+
+    Returns
+    -------
+    xarray.Dataset
+        As it will be on disk (CF-conformed, analysis.store.cf.conform).
+    """
     taps = np.arange(first_tap, first_tap + len(records))
     data = {}
     for name, (units, long_name) in {**OBSERVABLES, **diagnostics}.items():
@@ -182,14 +226,36 @@ LENGTHS_COMMENT = ("Lengths are in sphere diameters d: units '1' with nondimensi
 
 
 def scene_attrs(scene):
-    """{CF attribute name: value} of every scene parameter but those stored on their own
-    (model, n_particles, seed, taps): `tap.gamma` -> `tap__gamma` (analysis.store.cf)."""
+    """The file attributes of a scene's parameters (`tap.gamma` -> `tap__gamma`, analysis.store.cf).
+
+    Parameters
+    ----------
+    scene : mapping
+        A nested scene.
+
+    Returns
+    -------
+    dict
+        {CF attribute name: value} of every parameter but those stored on their own
+        (model, n_particles, seed, taps); booleans as 0/1, None as "none", lists as arrays.
+    """
     return {cf.attr_name(key): _attr_value(value) for key, value in flat_scene(scene).items()
             if key not in ("model", "n_particles", "seed", "taps")}
 
 
 def cost_of(ds):
-    """The cost attributes of a realization dataset, from its per-tap variables."""
+    """The cost of a realization dataset, from its per-tap variables.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A realization dataset.
+
+    Returns
+    -------
+    dict
+        {"wall_time_total": s, and "mc_steps_total" or "dem_steps_total": steps}.
+    """
     cost = {"wall_time_total": float(ds["wall_time"].values.sum())}
     for name in ("mc_steps", "dem_steps"):
         if name in ds:
@@ -198,7 +264,19 @@ def cost_of(ds):
 
 
 def encoding(ds):
-    """Chunked, compressed storage: per-tap variables in chunks of TAP_CHUNK taps."""
+    """The storage of a realization dataset: chunked and compressed.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A realization dataset.
+
+    Returns
+    -------
+    dict
+        {variable: netCDF4 encoding}: zlib and shuffle (COMPRESSION), per-tap and
+        per-profile-tap variables in chunks of TAP_CHUNK taps.
+    """
     enc = {}
     for name, var in {**ds.data_vars, **ds.coords}.items():
         if var.dtype.kind not in "fiub" or var.ndim == 0 or var.size == 0:
@@ -209,12 +287,38 @@ def encoding(ds):
 
 
 def write_realization(ds, path):
-    """Write a realization file or part, compressed, atomically (analysis.store.files)."""
+    """Write a realization file or part, compressed, atomically (analysis.store.files).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A realization dataset (`build_dataset`, `combine`).
+    path : path
+        The file to write; its lock is taken unless this process holds it.
+    """
     write_atomic(ds, path, encoding=encoding(ds))
 
 
 def open_realization(path):
-    """The realization file (or part) at `path`, loaded; refuses other files and older formats."""
+    """The realization file (or part) at `path`, loaded into memory.
+
+    Parameters
+    ----------
+    path : path
+        A realization file or part.
+
+    Returns
+    -------
+    xarray.Dataset
+
+    Raises
+    ------
+    FileNotFoundError
+        When there is no file at the path.
+    RealizationFormatError
+        When it is not a readable netCDF file, not a realization or of another
+        format version; the message says how to regenerate it.
+    """
     path = Path(path)
     try:
         with xr.open_dataset(path, engine="netcdf4") as ds:
@@ -228,6 +332,20 @@ def open_realization(path):
 
 
 def check_format(ds, path):
+    """Refuse a dataset that is not a realization of this format.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A dataset read from `path`.
+    path : path
+        Its file, for the message.
+
+    Raises
+    ------
+    RealizationFormatError
+        Without the `scene` or `taps_done` attribute, or of another format version.
+    """
     if "scene" not in ds.attrs or "taps_done" not in ds.attrs:
         raise RealizationFormatError(f"{path} is not a taprelax realization file (no scene attribute)")
     version = int(ds.attrs.get("format_version", 1))
@@ -239,9 +357,29 @@ def check_format(ds, path):
 
 
 def combine(parts):
-    """One realization dataset from contiguous parts (datasets, in tap order): per-tap,
-    per-profile-tap and snapshot variables concatenated, the state and final positions
-    of the last part; bit for bit the dataset one uninterrupted run would have written."""
+    """One realization dataset from contiguous parts.
+
+    Per-tap, per-profile-tap and snapshot variables are concatenated, the state and
+    the final positions are the last part's: bit for bit the dataset one
+    uninterrupted run would have written.
+
+    Parameters
+    ----------
+    parts : list of xarray.Dataset
+        Parts of one realization (same scene but for `taps`, same seed), in tap order,
+        each starting at the tap after the previous one's last.
+
+    Returns
+    -------
+    xarray.Dataset
+        Status "failed" (with the first failed part's reason) if a part failed, else
+        "complete" or "partial"; its cost attributes are those of all taps.
+
+    Raises
+    ------
+    ValueError
+        When there are no parts, they are not contiguous or of different realizations.
+    """
     if not parts:
         raise ValueError("no parts to combine")
     for a, b in zip(parts, parts[1:]):
@@ -277,7 +415,8 @@ ALONG = ("tap", "profile_tap", "snapshot")     # the dimensions parts are concat
 
 def _without_taps(scene_yaml):
     """The scene of a part (YAML, sorted keys) without its top-level tap count: parts of one
-    realization end at different taps.  Text, not parsed: PyYAML would cost 0.1 s a part."""
+    realization end at different taps.  Compared as text, so a resume of many parts
+    parses no YAML."""
     return re.sub(r"(?m)^taps: .*\n", "", scene_yaml)
 
 
@@ -289,6 +428,17 @@ def _pad_samples(ds, length):
 
 
 def state_of(ds):
-    """The checkpoint {name: array} of a realization dataset: the state after its last tap."""
+    """The model state after the last tap of a realization dataset.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A realization dataset or part.
+
+    Returns
+    -------
+    dict
+        {name: array} of its `checkpoint__<name>` variables (what `Simulation.restore` takes).
+    """
     checkpoint = {v[len(CHECKPOINT_PREFIX):]: ds[v].values for v in ds.data_vars if v.startswith(CHECKPOINT_PREFIX)}
     return checkpoint
