@@ -232,10 +232,13 @@ def test_segments_started_from_the_part_before_combine_to_one_run(tmp_path):
 
 
 def test_profiles_follow_their_schedule_and_per_tap_scalars_every_tap(tmp_path):
-    from analysis.store.realization import scheduled_profile_taps
-    scene = load(SMALL, ["observe.profiles={every_tap_until: 10, per_decade: 10, taps: [14]}"])
-    assert scheduled_profile_taps(scene, 30) == list(range(11)) + [13, 14, 16, 20, 25]
-    assert scheduled_profile_taps(load(SMALL), 10**5)[-5:] == [40000, 50000, 63000, 79000, 100000]
+    from analysis.store.profiles import profile_schedule
+    schedule = profile_schedule(load(SMALL, ["observe.profiles={every_tap_until: 10, per_decade: 10, taps: [14]}"]))
+    assert schedule.taps_up_to(30) == list(range(11)) + [13, 14, 16, 20, 25]
+    assert profile_schedule(load(SMALL)).taps_up_to(10**5)[-5:] == [40000, 50000, 63000, 79000, 100000]
+    for last in (6, 25, 79, 7900, 10**5):      # the list, the count and the test of one tap agree
+        kept = [k for k in range(last + 1) if schedule(k)]
+        assert schedule.taps_up_to(last) == kept and schedule.count_up_to(last) == len(kept)
     out = run(tmp_path, "r.nc", "--taps", "5", "--set", "observe.profiles={every_tap_until: 1, per_decade: 0, taps: [3]}")
     with xr.open_dataset(out) as ds:
         assert list(ds["profile_tap"].values) == [0, 1, 3] and ds.sizes["tap"] == 6
@@ -276,3 +279,27 @@ def test_a_failed_segment_is_recorded_and_the_next_one_says_why(tmp_path, monkey
     assert ds.attrs["status"] == "failed" and "the segment before failed" in ds.attrs["reason"]
     combined = runner.combine_files([first, second], tmp_path / "r.nc")
     assert combined.attrs["status"] == "failed" and list(combined["tap"].values) == [0, 1]
+
+
+def test_the_store_reads_beds_and_what_a_file_records(tmp_path):
+    from analysis.store import reading
+    out = run(tmp_path, "r.nc", "--taps", "2", "--seed", "4")          # mc_small keeps a snapshot of tap 0
+    last = reading.read_bed(out)
+    assert last.tap == 2 and last.positions.shape == (144, 3) and last.positions.dtype == np.float64
+    assert np.array_equal(last.positions, reading.final_positions(out))
+    with xr.open_dataset(out) as ds:
+        assert reading.snapshot_taps(ds) == [0]
+        assert np.array_equal(reading.read_bed(out, 0).positions, reading.snapshot_positions(ds, 0))
+    with pytest.raises(reading.TapNotRecorded) as exc:
+        reading.read_bed(out, 1)
+    assert exc.value.tap == 1 and exc.value.recorded == [0, 2]
+    assert reading.taps_done(out) == 2 and reading.recorded_seed(out) == 4
+    assert reading.recorded_scene(out)["n_particles"] == 144
+    assert reading.status_of(out) == ("complete", "")
+    per_tap = reading.complete_per_tap(out, ["nu"])
+    assert list(per_tap["tap"]) == [0, 1, 2] and per_tap["nu"].shape == (3,)
+    ens = reading.open_ensemble([out], [{"seed": 4}]).load()
+    assert ens["nu"].dims == ("seed", "tap") and "position" not in ens and "particle" not in ens.dims
+    assert not [v for v in ens.data_vars if v.startswith("checkpoint__")]
+    with pytest.raises(ValueError, match="listed twice"):
+        reading.open_ensemble([out, out], [{"seed": 4}, {"seed": 5}])
