@@ -23,6 +23,7 @@ include: "workflow/rules/simulate.smk"
 include: "workflow/rules/aggregate.smk"
 include: "workflow/rules/register.smk"
 include: "workflow/rules/workprecision.smk"
+include: "workflow/rules/adaptive_common.smk"
 include: "workflow/rules/adaptive.smk"
 
 

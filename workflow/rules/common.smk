@@ -45,8 +45,37 @@ except SceneError as exc:
     raise WorkflowError(str(exc))
 # the sweeps whose realizations are beds of another sweep's (initial.from_sweep)
 BED_SOURCES = {src for sw in SWEEPS.values() for src, _ in sw.beds.values()}
-# jobs run the installation that runs this workflow, never whatever `taprelax` is first on PATH
-TAPRELAX = f"{shlex.quote(sys.executable)} -m analysis.cli"
+
+
+class Interpreter:
+    """The command that runs taprelax in a job: `python -m analysis.cli` of the Python
+    installation that runs this workflow, never whatever `taprelax` is first on PATH.
+
+    Rules pass it as `params: taprelax=TAPRELAX` and write `{params.taprelax}` in their
+    shell command.  Snakemake records a job's params and reruns the job when they change;
+    this one is not a rerun trigger (Snakemake records only values of builtin types, and
+    the representation below is the same for every installation): reaching the same
+    installation through another path (a moved virtual environment, a symlink) reruns
+    no finished job.
+
+    Parameters
+    ----------
+    executable : str
+        The Python interpreter (`sys.executable`).
+    """
+
+    def __init__(self, executable):
+        self.command = f"{shlex.quote(executable)} -m analysis.cli"
+
+    def __str__(self):
+        return self.command
+
+    def __repr__(self):
+        return "Interpreter()"
+
+
+TAPRELAX = Interpreter(sys.executable)
+
 # how often each job output has failed: a failed realization is written as a file with
 # status "failed" (so the rest of the sweep goes on); a new failure count is a changed
 # parameter of its job, which makes the next run retry exactly the jobs that failed
@@ -66,7 +95,7 @@ def sweeps_of(model=None):
 
 def log(*parts):
     """The log of a job: results/logs/<parts...>.log."""
-    return "/".join((LOGS,) + parts) + ".log"
+    return os.path.join(LOGS, *parts) + ".log"
 
 
 def segment_file(sweep, point, first, last):

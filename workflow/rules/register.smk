@@ -14,6 +14,7 @@ rule register:
     conda:
         "../envs/taprelax.yaml"
     params:
+        taprelax=TAPRELAX,
         catalog=CATALOG,
     shell:
-        "{TAPRELAX} catalog --db {params.catalog:q} --sync --format csv > {output:q} 2> {log:q}"
+        "{params.taprelax} catalog --db {params.catalog:q} --sync --format csv > {output:q} 2> {log:q}"

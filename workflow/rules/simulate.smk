@@ -31,13 +31,14 @@ rule simulate_mc:
     group:
         simulate_group
     params:
+        taprelax=TAPRELAX,
         args=simulate_args,
         attempt=failures_of,
     resources:
         runtime=runtime_minutes,
         realization_taps=lambda wc: SWEEPS[wc.sweep].taps,   # for the catalog; a resource, not a rerun trigger
     shell:
-        "{TAPRELAX} simulate {input.scene:q} {params.args} --realization-taps {resources.realization_taps:q} "
+        "{params.taprelax} simulate {input.scene:q} {params.args} --realization-taps {resources.realization_taps:q} "
         "--out {output:q} > {log:q} 2>&1"
 
 
@@ -63,6 +64,7 @@ rule realization:
         sweep=sweeps_of(),
         point=".+",
     params:
+        taprelax=TAPRELAX,
         catalog=CATALOG,
     shell:
-        "{TAPRELAX} combine {input:q} --out {output:q} --catalog {params.catalog:q} > {log:q} 2>&1"
+        "{params.taprelax} combine {input:q} --out {output:q} --catalog {params.catalog:q} > {log:q} 2>&1"
