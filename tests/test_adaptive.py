@@ -32,7 +32,7 @@ def snakemake(workdir, *extra):
 
 def write(workdir, target):
     cfg = {"sweeps": {"adapt": {
-        "scene": "config/scenes/mc_tiny.yaml", "sweep": {"tap.gamma": [0.2, 0.4]}, "taps": 1, "analyses": [],
+        "scene": ".test/config/scenes/mc_tiny.yaml", "sweep": {"tap.gamma": [0.2, 0.4]}, "taps": 1, "analyses": [],
         "seeds": {"min": 2, "max": 4, "batch": 2, "until": {"standard_error": target, "of": "nu", "at": "last_tap"}}}}}
     (workdir / "sweep.yaml").write_text(yaml.safe_dump(cfg))
 
@@ -61,7 +61,7 @@ def test_the_target_quantities_nu_at_the_last_tap_mean_of_the_last_taps_and_fitt
 
 
 def test_an_adaptive_sweep_adds_seeds_only_where_its_target_does_not_hold(tmp_path, capsys):
-    shutil.copytree(ROOT / "config" / "scenes", tmp_path / "config" / "scenes")
+    shutil.copytree(ROOT / ".test" / "config" / "scenes", tmp_path / ".test" / "config" / "scenes")
     write(tmp_path, TARGET)
     cwd = os.getcwd()
     os.chdir(tmp_path)

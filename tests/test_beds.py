@@ -20,6 +20,7 @@ from simcore.packings import push_apart
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENES = ROOT / "config" / "scenes"
+FIXTURES = ROOT / ".test" / "config" / "scenes"     # mc_tiny, a test scene
 SMALL_DEM = ["--set", "n_particles=72", "--set", "box={lx: 4.0, lz: 4.0}"]   # the smoke DEM bed
 
 
@@ -47,7 +48,7 @@ def dem_bed(tmp_path_factory):
 
 def test_a_dem_poured_bed_tapped_by_mc_has_no_overlap_and_records_its_source(dem_bed, tmp_path):
     out = tmp_path / "mc.nc"
-    assert main(["simulate", str(SCENES / "mc_tiny.yaml"), "--set", f"initial.file={dem_bed}",
+    assert main(["simulate", str(FIXTURES / "mc_tiny.yaml"), "--set", f"initial.file={dem_bed}",
                  "--set", "initial.tap=0", "--set", "observe.snapshots=[0]", "--taps", "1", "--out", str(out)]) == 0
     with xr.open_dataset(out) as ds, xr.open_dataset(dem_bed) as src:
         start = ds["snapshot_position"].sel(snapshot=0).values
@@ -75,7 +76,7 @@ def test_a_sweep_reads_its_scene_file_once_not_once_per_realization(monkeypatch)
         reads.append(str(path))
         return real(path, what)
     monkeypatch.setattr(scene_module, "read_yaml_file", counted)
-    mc_tiny = str(SCENES / "mc_tiny.yaml")
+    mc_tiny = str(FIXTURES / "mc_tiny.yaml")
     sw = load_sweeps({"sweeps": {"s": {"scene": mc_tiny, "seeds": 3, "taps": 1,
                                        "sweep": {"tap.gamma": [0.1, 0.2]}}}})["s"]
     assert len(sw.scenes) == 6 and [s["tap"]["gamma"] for s in sw.scenes.values()] == [0.1] * 3 + [0.2] * 3
@@ -93,7 +94,7 @@ def test_a_bed_file_is_read_hashed_and_converted_once_per_run(dem_bed, tmp_path,
         return real(scene)
     monkeypatch.setattr(build, "initial_bed", counted)
     out = tmp_path / "mc.nc"
-    assert main(["simulate", str(SCENES / "mc_tiny.yaml"), "--set", f"initial.file={dem_bed}",
+    assert main(["simulate", str(FIXTURES / "mc_tiny.yaml"), "--set", f"initial.file={dem_bed}",
                  "--set", "initial.tap=0", "--taps", "1", "--out", str(out)]) == 0
     assert calls == [str(dem_bed)]
     with xr.open_dataset(out) as ds:
@@ -101,7 +102,7 @@ def test_a_bed_file_is_read_hashed_and_converted_once_per_run(dem_bed, tmp_path,
 
 
 def test_an_unrecorded_tap_is_refused_naming_the_taps_that_were(dem_bed, tmp_path, capsys):
-    code = main(["simulate", str(SCENES / "mc_tiny.yaml"), "--set", f"initial.file={dem_bed}",
+    code = main(["simulate", str(FIXTURES / "mc_tiny.yaml"), "--set", f"initial.file={dem_bed}",
                  "--set", "initial.tap=5", "--taps", "1", "--out", str(tmp_path / "x.nc")])
     assert code == 2 and "the taps it recorded are [0, 1]" in capsys.readouterr().err
 
@@ -114,7 +115,7 @@ def snakemake(workdir, *extra):
 
 def beds_config(workdir, mc_set=None, dem_seeds=1):
     cfg = {"sweeps": {
-        "mc_bed": {"scene": "config/scenes/mc_tiny.yaml", "seeds": 1, "taps": 0, "set": mc_set or {}},
+        "mc_bed": {"scene": ".test/config/scenes/mc_tiny.yaml", "seeds": 1, "taps": 0, "set": mc_set or {}},
         "dem_on_mc": {"scene": "config/scenes/dem_small.yaml", "seeds": dem_seeds, "taps": 1,
                       "set": {"n_particles": 72, "box": {"lx": 4.0, "lz": 4.0}},
                       "initial": {"from_sweep": "mc_bed", "tap": "last"}}}}
@@ -127,6 +128,7 @@ TWIN = "results/realizations/mc_bed/seed~0.nc"
 
 def test_an_mc_poured_bed_tapped_by_dem_in_a_sweep_waits_for_its_twin_and_reruns_when_it_changes(tmp_path, capsys):
     shutil.copytree(SCENES, tmp_path / "config" / "scenes")
+    shutil.copytree(FIXTURES, tmp_path / ".test" / "config" / "scenes")
     beds_config(tmp_path)
     proc = snakemake(tmp_path, CONSUMER)               # the consumer alone: its twin runs first
     assert proc.returncode == 0, proc.stderr[-3000:]

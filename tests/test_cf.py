@@ -15,7 +15,7 @@ from analysis.store import cf
 from analysis.store.files import write_atomic
 
 ROOT = Path(__file__).resolve().parent.parent
-TINY = ROOT / "config" / "scenes" / "mc_tiny.yaml"
+TINY = ROOT / ".test" / "config" / "scenes" / "mc_tiny.yaml"
 DEM_FAST = ["n_particles=72", "box={lx: 4.0, lz: 4.0}"]
 
 

@@ -1,5 +1,6 @@
-"""Every shipped configuration is a working front door: Snakemake builds its job graph
-(`snakemake -n`) and schedules as many realizations as `taprelax plan` counts."""
+"""Every shipped configuration (and the test configuration in .test/) is a working front
+door: Snakemake builds its job graph (`snakemake -n`) and schedules as many realizations
+as `taprelax plan` counts."""
 import re
 import shutil
 import subprocess
@@ -11,7 +12,9 @@ import pytest
 from analysis.run.cost import plan
 
 ROOT = Path(__file__).resolve().parent.parent
-CONFIGS = sorted(p.name for p in (ROOT / "config").glob("*.yaml"))
+# the shipped configs and the test configs, as paths relative to the repository root
+CONFIGS = sorted(p.relative_to(ROOT).as_posix()
+                 for p in [*(ROOT / "config").glob("*.yaml"), *(ROOT / ".test" / "config").glob("*.yaml")])
 
 
 def job_stats(output):
@@ -24,12 +27,14 @@ def job_stats(output):
 
 
 def dry_run(tmp_path, name, *extra):
-    """`snakemake -n` of config/`name` in a copy of config/ under tmp_path; its output."""
-    shutil.copytree(ROOT / "config", tmp_path / "config")
+    """`snakemake -n` of the config `name` (a path relative to the repository root) in a
+    copy of config/ and .test/ under tmp_path; its output."""
+    for folder in ("config", ".test"):
+        shutil.copytree(ROOT / folder, tmp_path / folder)
     proc = subprocess.run([sys.executable, "-m", "snakemake", "-n", "-s", str(ROOT / "Snakefile"),
-                           "-d", str(tmp_path), "--configfile", str(tmp_path / "config" / name), *extra],
+                           "-d", str(tmp_path), "--configfile", str(tmp_path / name), *extra],
                           capture_output=True, text=True, cwd=tmp_path)
-    assert proc.returncode == 0, f"snakemake -n refused config/{name}:\n{proc.stdout[-2000:]}{proc.stderr[-2000:]}"
+    assert proc.returncode == 0, f"snakemake -n refused {name}:\n{proc.stdout[-2000:]}{proc.stderr[-2000:]}"
     return proc
 
 
@@ -37,15 +42,15 @@ def dry_run(tmp_path, name, *extra):
 def test_shipped_config_builds_its_job_graph(name, tmp_path):
     proc = dry_run(tmp_path, name)
     stats = job_stats(proc.stdout + proc.stderr)
-    assert stats, f"config/{name} schedules no job"
-    if name == "workprecision.yaml":
+    assert stats, f"{name} schedules no job"
+    if name == "config/workprecision.yaml":
         assert stats.get("workprecision") == 1
         return
     import os
     cwd = os.getcwd()
     os.chdir(tmp_path)
     try:
-        table = plan(f"config/{name}", db=None)
+        table = plan(name, db=None)
     finally:
         os.chdir(cwd)
     simulated = stats.get("simulate_mc", 0) + stats.get("simulate_dem", 0)
@@ -58,11 +63,11 @@ def test_realizations_linked_through_a_bed_are_not_grouped(tmp_path):
     that takes its bed from another sweep or gives one (the group would hold jobs linked
     through the realization rule outside it)."""
     import yaml
-    name = "reproduce_small.yaml"
-    sweeps = yaml.safe_load((ROOT / "config" / name).read_text())["sweeps"]
+    name = "config/reproduce_small.yaml"
+    sweeps = yaml.safe_load((ROOT / name).read_text())["sweeps"]
     linked = {n for n, s in sweeps.items() if (s.get("initial") or {}).get("from_sweep")}
     linked |= {sweeps[n]["initial"]["from_sweep"] for n in linked}
-    assert linked, f"config/{name} no longer links sweeps through beds"
+    assert linked, f"{name} no longer links sweeps through beds"
     proc = dry_run(tmp_path, name, "--group-components", "simulate=4", "--cores", "1")
     # a job inside a group job is printed indented under "Group job simulate"
     jobs = re.findall(r"^( *)rule simulate_(?:mc|dem):\n\s+input:.*\n\s+output: results/segments/([^/]+)/",

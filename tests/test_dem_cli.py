@@ -71,6 +71,6 @@ def test_files_carry_only_what_the_scene_needs(tmp_path):
         assert spin_and_history <= set(b.data_vars)
         assert "snapshot_position" not in a           # no snapshot was asked for
     mc = tmp_path / "mc.nc"
-    assert main(["simulate", str(ROOT / "config/scenes/mc_tiny.yaml"), "--taps", "0", "--out", str(mc)]) == 0
+    assert main(["simulate", str(ROOT / ".test/config/scenes/mc_tiny.yaml"), "--taps", "0", "--out", str(mc)]) == 0
     with xr.open_dataset(mc) as ds:
         assert [v for v in ds.data_vars if v.startswith("checkpoint__")] == ["checkpoint__position"]

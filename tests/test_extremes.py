@@ -26,7 +26,7 @@ from simcore.rng import stage_rng
 from dem_helpers import small_sim
 
 ROOT = Path(__file__).resolve().parent.parent
-MC_TINY = str(ROOT / "config" / "scenes" / "mc_tiny.yaml")
+MC_TINY = str(ROOT / ".test" / "config" / "scenes" / "mc_tiny.yaml")
 DEM_SMALL = str(ROOT / "config" / "scenes" / "dem_small.yaml")
 PHASES = (0.1, 0.3, 0.5, 0.7, 0.9)
 DEADLINE_S = 40

@@ -12,7 +12,7 @@ from analysis.config.scene import SceneError, load
 from analysis.config.sweep import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
-MC_TINY = ROOT / "config" / "scenes" / "mc_tiny.yaml"
+MC_TINY = ROOT / ".test" / "config" / "scenes" / "mc_tiny.yaml"
 DEM_SMALL = ROOT / "config" / "scenes" / "dem_small.yaml"
 
 

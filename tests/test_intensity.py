@@ -19,7 +19,7 @@ from dem_helpers import small_sim
 
 ROOT = Path(__file__).resolve().parent.parent
 DEM_SMALL = ROOT / "config" / "scenes" / "dem_small.yaml"
-MC_TINY = ROOT / "config" / "scenes" / "mc_tiny.yaml"
+MC_TINY = ROOT / ".test" / "config" / "scenes" / "mc_tiny.yaml"
 G, D = 9.81, 0.02
 
 

@@ -9,7 +9,6 @@ Outside CI it is skipped when they are missing; in CI (CI=true) their absence is
 import math
 import os
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -19,7 +18,7 @@ import xarray as xr
 
 from slurm_cluster import available, slurm_cluster
 from test_realization import assert_same_realization
-from test_workflow import write_sweep
+from test_workflow import copy_scenes, write_sweep
 import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,7 +42,7 @@ def test_smoke_sweep_on_slurm_equals_a_local_run(tmp_path, monkeypatch):
     local, cluster = tmp_path / "local", tmp_path / "cluster"
     n_grouped, k = 4, 3
     for d in (local, cluster):
-        shutil.copytree(ROOT / "config" / "scenes", d / "config" / "scenes")
+        copy_scenes(d)
         write_sweep(d)
         cfg = yaml.safe_load((d / "sweep.yaml").read_text())
         cfg["sweeps"]["smoke_dilation"]["seeds"] = n_grouped

@@ -1,4 +1,4 @@
-"""The Snakemake workflow on config/smoke.yaml in a scratch directory: a full run,
+"""The Snakemake workflow on .test/config/smoke.yaml in a scratch directory: a full run,
 incremental reruns (counted), continuation from checkpoints, a killed job, bad configs."""
 import re
 import shutil
@@ -20,8 +20,8 @@ from test_realization import assert_same_realization
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def snakemake(workdir, *extra, check=True):
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir),
+def snakemake(workdir, *extra, check=True, python=sys.executable):
+    cmd = [str(python), "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir),
            "--configfile", str(workdir / "sweep.yaml"), "--cores", "2", *extra]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if check and proc.returncode != 0:
@@ -29,9 +29,9 @@ def snakemake(workdir, *extra, check=True):
     return proc
 
 
-def planned(workdir, *extra):
+def planned(workdir, *extra, python=sys.executable):
     """{rule: jobs} that a run would execute now (from a dry run's job stats)."""
-    proc = snakemake(workdir, "-n", *extra)
+    proc = snakemake(workdir, "-n", *extra, python=python)
     out = proc.stdout + proc.stderr
     if "Nothing to be done" in out:
         return {}
@@ -40,9 +40,16 @@ def planned(workdir, *extra):
             if m.group(1) not in ("total", "job")}
 
 
+def copy_scenes(workdir):
+    """The scenes the smoke config names, at the same relative paths under workdir: the
+    shipped ones (config/scenes) and the test scenes (.test/config/scenes)."""
+    for scenes in ("config/scenes", ".test/config/scenes"):
+        shutil.copytree(ROOT / scenes, workdir / scenes)
+
+
 def write_sweep(workdir, mc_only=True, **changes):
     """The smoke config with changes to its MC sweep; mc_only drops the DEM sweep."""
-    sweep = yaml.safe_load((ROOT / "config" / "smoke.yaml").read_text())
+    sweep = yaml.safe_load((ROOT / ".test" / "config" / "smoke.yaml").read_text())
     sweep["sweeps"]["smoke"].update(changes)
     if mc_only:
         sweep["sweeps"].pop("smoke_dem")
@@ -52,7 +59,7 @@ def write_sweep(workdir, mc_only=True, **changes):
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory):
     d = tmp_path_factory.mktemp("wf")
-    shutil.copytree(ROOT / "config" / "scenes", d / "config" / "scenes")
+    copy_scenes(d)
     write_sweep(d, mc_only=False)
     return d
 
@@ -91,6 +98,11 @@ def test_full_run_then_nothing_to_do(workdir):
         assert ds["gamma"].attrs == {"long_name": "swept scene parameter tap.gamma", "units": "1",
                                      "nondimensional_unit": "d"}
     assert planned(workdir) == {}
+    # the same Python through another path: the command that runs taprelax is a parameter
+    # of every job, but no rerun trigger
+    alias = workdir / "python-alias"
+    alias.symlink_to(sys.executable)
+    assert planned(workdir, python=alias) == {}
 
 
 def test_a_chained_realization_equals_one_uninterrupted_run(workdir, tmp_path):
@@ -98,7 +110,7 @@ def test_a_chained_realization_equals_one_uninterrupted_run(workdir, tmp_path):
     assert segments == ["taps~0-1.nc", "taps~2-2.nc"]
     from analysis.cli import main
     fresh = tmp_path / "fresh.nc"
-    assert main(["simulate", str(workdir / "config/scenes/mc_tiny.yaml"), "--set", "tap.gamma=0.4",
+    assert main(["simulate", str(workdir / ".test/config/scenes/mc_tiny.yaml"), "--set", "tap.gamma=0.4",
                  "--seed", "1", "--taps", "2", "--out", str(fresh)]) == 0
     assert_same_realization(workdir / "results/realizations/smoke/gamma~0.4/seed~1.nc", fresh)
 
@@ -164,7 +176,7 @@ def test_raising_taps_continues_from_checkpoints_bit_for_bit(workdir, tmp_path):
         assert (ds["wall_time"].values[:3] == old_wall).all()
     from analysis.cli import main
     fresh = tmp_path / "fresh.nc"
-    assert main(["simulate", str(workdir / "config/scenes/mc_tiny.yaml"), "--set", "tap.gamma=0.4",
+    assert main(["simulate", str(workdir / ".test/config/scenes/mc_tiny.yaml"), "--set", "tap.gamma=0.4",
                  "--seed", "1", "--taps", "3", "--out", str(fresh)]) == 0
     assert_same_realization(target, fresh)
 
@@ -228,7 +240,7 @@ def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir, t
         gamma, seed = ds.attrs["tap__gamma"], ds.attrs["seed"]
     from analysis.cli import main
     fresh = tmp_path / "fresh.nc"
-    assert main(["simulate", str(workdir / "config/scenes/mc_tiny.yaml"), "--set", f"tap.gamma={gamma}",
+    assert main(["simulate", str(workdir / ".test/config/scenes/mc_tiny.yaml"), "--set", f"tap.gamma={gamma}",
                  "--seed", str(seed), "--taps", "40", "--out", str(fresh)]) == 0
     assert_same_realization(final, fresh)
 
@@ -260,7 +272,7 @@ def test_a_failed_realization_does_not_stop_the_sweep_and_is_retried(tmp_path):
     ({"sweep": {"tap.gama": [0.1]}}, "gama"),
 ])
 def test_a_bad_config_fails_before_any_job_naming_the_key(tmp_path, change, needle):
-    shutil.copytree(ROOT / "config" / "scenes", tmp_path / "config" / "scenes")
+    copy_scenes(tmp_path)
     write_sweep(tmp_path, **change)
     proc = snakemake(tmp_path, check=False)
     assert proc.returncode != 0

@@ -9,7 +9,7 @@ from analysis import workprecision as wp
 from analysis.config.scene import load, read_yaml
 
 ROOT = Path(__file__).resolve().parent.parent
-MC_TINY = str(ROOT / "config" / "scenes" / "mc_tiny.yaml")
+MC_TINY = str(ROOT / ".test" / "config" / "scenes" / "mc_tiny.yaml")
 DEM_SMALL = str(ROOT / "config" / "scenes" / "dem_small.yaml")
 PHASES = wp.CollisionSetup(phases=tuple((np.arange(8) + 0.5) / 8))
 

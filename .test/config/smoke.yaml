@@ -1,7 +1,7 @@
 # CI smoke sweeps: the smallest ensembles that exercise every stage and every analysis.
 sweeps:
   smoke:
-    scene: config/scenes/mc_tiny.yaml
+    scene: .test/config/scenes/mc_tiny.yaml
     sweep:
       tap.gamma: [0.2, 0.4]
     seeds: 2
@@ -11,7 +11,7 @@ sweeps:
     options:
       voronoi: {floor_margin: 1.0, surface_margin: 1.0}   # a 5 d bed has no room for 2 d margins
   smoke_dilation:
-    scene: config/scenes/mc_tiny.yaml
+    scene: .test/config/scenes/mc_tiny.yaml
     set: {tap.mode: dilation}
     sweep:
       tap.match_gamma: [0.2]
