@@ -1,5 +1,5 @@
-# The default demo: small MC and DEM sweeps that finish in a few minutes on
-# 2 cores and draw real figures with error bars.  `snakemake --cores 2` runs it.
+# The default demo: small MC and DEM sweeps that draw real figures with error
+# bars.  `snakemake --cores 2` runs it; config/README.md says what it costs.
 sweeps:
   mc_demo:                       # hard-sphere MC, lift taps at three intensities
     # 288 spheres relax in tens of taps at gamma = 0.2-0.3 (tau ~ 10-30 taps): 50 taps

@@ -1,9 +1,8 @@
 # The DEM study at full length: half-sine taps at f = 7.5 Hz, Gamma = 2 and
-# Gamma = 0.5, 900 taps per realization (about 680 s of simulated time; some
-# 40 s of wall time per tap on one core for the 3456-sphere reference bed), 20
+# Gamma = 0.5, 900 taps per realization (about 680 s of simulated time), 20
 # seeds each.  Each realization runs as a chain of jobs of at most 4 hours
 # (`segment`).  `taprelax plan config/paper_dem_full.yaml` gives core-hours,
-# jobs and disk; README "Full-length studies on a cluster" says how to run it.
+# jobs and disk; the cluster guide in docs/ says how to run it.
 segment: {hours: 4}
 sweeps:
   dem_taps:

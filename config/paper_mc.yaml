@@ -2,9 +2,8 @@
 # dilation taps over gamma = 0.1 ... 0.5 (dilation at the lambda that raises the
 # initial bed's potential energy as the lift does), poured and crystal starts.
 # Low intensities need 1e4-1e5 taps to reach a steady state: run
-# `taprelax plan config/paper_mc.yaml` first (a few hundred core-hours at the
-# taps below) and raise `taps` later -- each realization continues from its
-# checkpoint.
+# `taprelax plan config/paper_mc.yaml` first (its cost at the taps below) and
+# raise `taps` later -- each realization continues from its checkpoint.
 sweeps:
   mc_lift:                        # poured and crystal starts in one cube: nu_inf(gamma) for each
     scene: config/scenes/mc_reference.yaml

@@ -1,10 +1,10 @@
 # The MC study at full length: config/paper_mc.yaml run to 90 000 taps per
 # realization, where the low intensities reach their steady state.  A
-# realization (about 2 s per tap on one core, 50 core-hours) is far longer than
-# a cluster job may be, so it runs as a chain of jobs of at most 12 hours each
-# (`segment`), every one continuing from the state the one before saved.
-# `taprelax plan config/paper_mc_full.yaml` gives core-hours, jobs and disk;
-# README "Full-length studies on a cluster" says how to run and watch it.
+# realization runs far longer than a cluster job may, so it runs as a chain of
+# jobs of at most 12 hours each (`segment`), every one continuing from the
+# state the one before saved.  `taprelax plan config/paper_mc_full.yaml` gives
+# core-hours, jobs and disk; the cluster guide in docs/ says how to run and
+# watch it.
 segment: {hours: 12}
 sweeps:
   mc_lift:                        # poured and crystal starts in one cube: nu_inf(gamma) for each

@@ -1,4 +1,4 @@
-# The vibration portrait (SPEC "Floor motions"): 8000 spheres on 25d x 25d,
+# The vibration portrait: 8000 spheres on 25d x 25d,
 # continuous sinusoidal vibration for 5 s then relaxation, over a/d = 0.02 ...
 # 0.48 and f = 10 ... 90 Hz.  Each realization has one "tap" (the vibration
 # episode); the improvement is (nu(1) - nu(0)) / nu(0).

@@ -1,6 +1,6 @@
-# A reduced-scale reproduction of the study (issue 5): every analysis on
-# 2 cores in well under an hour.  Fewer spheres, taps and seeds than the paper,
-# chosen so that the physics still shows:
+# A reduced-scale reproduction of the study: every analysis, small enough for a
+# workstation (config/README.md says what it costs).  Fewer spheres, taps and
+# seeds than the paper, chosen so that the physics still shows:
 #  - MC: densification from the floor up (profiles, n_bar map), <N_c> against
 #    nu, Voronoi statistics of the poured beds and after the last tap, KWW / inverse-log fits and
 #    nu_inf against gamma with its maximum;

@@ -1,4 +1,5 @@
-# Work-precision studies (issue 6; analysis/workprecision.py).  About 7 minutes on one core (MC: ~6).
+# Work-precision studies (analysis/workprecision/): error against wall time for the DEM
+# integrator, the MC settle criterion and the ensemble size.
 workprecision:
   default_n: 25                  # the default dt = t_c / n being justified
   restitution_tolerance: 1.0e-3  # criterion (a): head-on restitution error below this at n and finer

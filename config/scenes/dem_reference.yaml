@@ -1,4 +1,4 @@
-# The reference DEM scene (SPEC "Model 2"): 3456 acrylic-like spheres
+# The reference DEM scene: 3456 acrylic-like spheres
 # (d = 0.02 m, rho = 1200 kg/m^3, e = 0.9, mu = 0.1) on a 12d x 12d periodic
 # floor, poured, then half-sine taps at f = 7.5 Hz with a/d = 0.4413 (Gamma = 2)
 # and 0.5 s of relaxation.  K1 = 1e6 N/m keeps the tap overlaps below 0.4 % d

@@ -1,4 +1,4 @@
-# The reference MC scene (SPEC "Model 1"): 3456 spheres on a 12d x 12d
+# The reference MC scene: 3456 spheres on a 12d x 12d
 # periodic floor, poured, lifted by gamma d = 0.25 d per tap.
 # Paper settle rule: check every 10^6 steps, stop when the bulk solids fraction
 # changed by less than 0.001 on two consecutive checks; step size from delta0,
