@@ -1,10 +1,10 @@
-"""Scene -> simulation: where a validated scene becomes simcore's parameter records.
+"""Scene -> simulation: where a typed scene becomes simcore's parameter records.
 
 `build_simulation(scene)` returns an `MCSimulation` or a `DEMSimulation`, both of
-which follow `simcore.Simulation`.  The scene must have been validated
-(`analysis.config.scene.validate`), which fills in every default from the schema
-(analysis/config/schemas/scene.schema.yaml); this module states no default of
-its own and indexes the scene directly.
+which follow `simcore.Simulation`.  The scene is an `analysis.config.scene.Scene`
+(a validated mapping is accepted too and typed once, on entry); validation filled
+in every default from the schema (analysis/config/schemas/scene.schema.yaml), so
+this module states no default of its own.
 
 DEM: the box lengths are in units of d, everything else in SI.  The drive gives
 exactly one of `amplitude_over_d`, `Gamma` and `epsilon`; the others follow from
@@ -19,28 +19,56 @@ from simcore import mc
 from simcore.dem import DEMParams, DEMSimulation, Drive, Integrator, Material, Pour, Record
 from simcore.observables import ObservationParams
 
-from analysis.config.scene import SceneError
+from analysis.config.scene import Scene, SceneError
 
 REFERENCE_N = 3456
 REFERENCE_CHECK_INTERVAL = 1_000_000     # steps, for N = 3456 (about 289 per particle)
 DEFAULT_MAX_STEPS_PER_PARTICLE = 50_000  # the schema's "default 50000 per particle" (it depends on N)
 
 
+def as_scene(scene) -> Scene:
+    """`scene` as a typed Scene: itself, or the Scene of a validated scene mapping."""
+    return scene if isinstance(scene, Scene) else Scene.from_mapping(scene)
+
+
 # --- both models ---------------------------------------------------------------
 
 def profile_top(scene):
-    top = scene["observe"]["profile_top"]
+    """The top of the profiles, in d: observe.profile_top, or for "auto" the height of
+    the bed at solids fraction 0.45 plus 4 d.
+
+    Parameters
+    ----------
+    scene : Scene
+
+    Returns
+    -------
+    float
+        Height above the floor, in d."""
+    scene = as_scene(scene)
+    top = scene.observe.profile_top
     if top == "auto":
-        area = scene["box"]["lx"] * scene["box"]["lz"]
-        top = math.ceil(scene["n_particles"] * math.pi / 6 / (area * 0.45) + 4.0)
+        area = scene.box.lx * scene.box.lz
+        top = math.ceil(scene.n_particles * math.pi / 6 / (area * 0.45) + 4.0)
     return float(top)
 
 
 def observation_params(scene):
-    ob = scene["observe"]
-    return ObservationParams(lx=float(scene["box"]["lx"]), lz=float(scene["box"]["lz"]),
-                             margin=ob["margin"], y_lo=ob["y_lo"], bin_width=ob["bin_width"],
-                             profile_top=profile_top(scene), contact_cutoff=ob["contact_cutoff"])
+    """How the scene's bed is measured.
+
+    Parameters
+    ----------
+    scene : Scene
+
+    Returns
+    -------
+    simcore.observables.ObservationParams
+        Lengths in d."""
+    scene = as_scene(scene)
+    ob = scene.observe
+    return ObservationParams(lx=float(scene.box.lx), lz=float(scene.box.lz),
+                             margin=ob.margin, y_lo=ob.y_lo, bin_width=ob.bin_width,
+                             profile_top=profile_top(scene), contact_cutoff=ob.contact_cutoff)
 
 
 def _read_bed(path, n, tap="last"):
@@ -80,7 +108,7 @@ def _read_bed(path, n, tap="last"):
 
 
 def initial_bed(scene):
-    """(positions in d, provenance) of the bed a scene with initial.state = file starts from.
+    """The bed a scene with initial.state = file starts from, and where it came from.
 
     The bed is the one the source file recorded at `initial.tap` (default: its last tap).
     Across models (docs/MODELS.md, "Beds across models"): positions are stored in d by
@@ -89,23 +117,36 @@ def initial_bed(scene):
     carries contact overlaps of about 1e-4..1e-3 d, which a hard-sphere start refuses: for
     an MC scene it is made admissible by `simcore.packings.push_apart` (every overlapping
     pair pushed apart along its line of centres, both spheres by half the gap, until none
-    is left; spheres below the floor lifted onto it).  The provenance says which file (and
-    its SHA-256), which tap, the source model and what the conversion did, including
-    its change of the bulk solids fraction nu (by the consuming scene's observation rule)."""
+    is left; spheres below the floor lifted onto it).
+
+    Parameters
+    ----------
+    scene : Scene
+        A scene whose initial.state is "file".
+
+    Returns
+    -------
+    positions : numpy.ndarray, shape (n_particles, 3)
+        Sphere centres in d, y above the floor.
+    source : dict
+        Which file (and its SHA-256), which tap, the source model and what the
+        conversion did, including its change of the bulk solids fraction nu (by the
+        consuming scene's observation rule)."""
     import yaml
     from analysis.store.catalog import sha256
     from simcore.observables import observe
     from simcore.packings import push_apart
-    ini = scene["initial"]
-    path, n = ini["path"], scene["n_particles"]
-    pos, attrs, tap = _read_bed(path, n, ini.get("tap", "last"))
+    scene = as_scene(scene)
+    ini = scene.initial
+    path, n = ini.path, scene.n_particles
+    pos, attrs, tap = _read_bed(path, n, "last" if ini.tap is None else ini.tap)
     try:
         source_scene = yaml.safe_load(attrs.get("scene", "")) or {}
     except yaml.YAMLError:
         source_scene = {}
     model = str(attrs.get("model", source_scene.get("model", "unknown")))
     box = source_scene.get("box") or {}
-    lx, lz = float(scene["box"]["lx"]), float(scene["box"]["lz"])
+    lx, lz = float(scene.box.lx), float(scene.box.lz)
     if box and (float(box.get("lx", lx)) != lx or float(box.get("lz", lz)) != lz):
         raise SceneError(f"initial.path: {path} is a bed on a {box.get('lx')} d x {box.get('lz')} d floor, "
                          f"this scene's box is {lx} d x {lz} d")
@@ -113,9 +154,9 @@ def initial_bed(scene):
         raise SceneError(f"initial.path: {path} holds positions that are not finite numbers")
     source = {"file": str(path), "sha256": sha256(path), "tap": int(tap), "model": model,
               "conversion": "none"}
-    if ini.get("from_sweep"):
-        source = {"sweep": ini["from_sweep"], **source}
-    if scene["model"] == "mc" and model == "dem":
+    if ini.from_sweep:
+        source = {"sweep": ini.from_sweep, **source}
+    if scene.model == "mc" and model == "dem":
         obs = observation_params(scene)
         before = observe(pos, obs, 0.0)["nu"]
         try:
@@ -129,129 +170,193 @@ def initial_bed(scene):
 
 
 def bed_provenance(scene):
-    """(the scene with `initial.source` filled in, the bed's positions) when it starts from
-    a file (what initial_bed reports), else (scene, None).  The source is recorded in the
-    realization file's attributes and the catalog's parameters; the positions can be
-    handed to build_simulation, so that the file is read, hashed and converted once."""
-    if scene["initial"]["state"] != "file":
+    """The scene with `initial.source` filled in (what initial_bed reports) when it
+    starts from a file, and the bed's positions.
+
+    The source is recorded in the realization file's attributes and the catalog's
+    parameters; the positions can be handed to build_simulation, so that the file is
+    read, hashed and converted once.
+
+    Parameters
+    ----------
+    scene : Scene
+
+    Returns
+    -------
+    scene : Scene
+        With initial.source when it starts from a file, else `scene` itself.
+    bed : numpy.ndarray, shape (n_particles, 3), or None
+        Sphere centres in d; None when the scene does not start from a file."""
+    scene = as_scene(scene)
+    if scene.initial.state != "file":
         return scene, None
     bed, source = initial_bed(scene)
-    return {**scene, "initial": {**scene["initial"], "source": source}}, bed
+    return scene.with_bed_source(source), bed
 
 
 def build_simulation(scene, bed=None):
-    """A simcore simulation object for a validated scene; `bed`: the positions initial_bed
-    gives for it (read from the scene's file when None and the scene starts from one)."""
-    return build_mc(scene, bed) if scene["model"] == "mc" else build_dem(scene, bed)
+    """The simcore simulation of a scene.
+
+    Parameters
+    ----------
+    scene : Scene
+    bed : numpy.ndarray, shape (n_particles, 3), optional
+        The positions (in d) initial_bed gives for it; read from the scene's file when
+        None and the scene starts from one.
+
+    Returns
+    -------
+    simcore.Simulation
+        An MCSimulation or a DEMSimulation."""
+    scene = as_scene(scene)
+    return build_mc(scene, bed) if scene.model == "mc" else build_dem(scene, bed)
 
 
 # --- MC ------------------------------------------------------------------------
 
 def settle_counts(scene):
-    """(check_interval, max_steps) in steps, resolving the per-particle forms."""
-    n = scene["n_particles"]
-    st = scene["settle"]
-    if "check_interval" in st:
-        check = st["check_interval"]
-    elif "check_interval_per_particle" in st:
-        check = st["check_interval_per_particle"] * n
+    """The settle rule's counts, resolving the per-particle forms.
+
+    Parameters
+    ----------
+    scene : Scene
+        An MC scene.
+
+    Returns
+    -------
+    check_interval, max_steps : int
+        In MC steps (trial moves)."""
+    scene = as_scene(scene)
+    n = scene.n_particles
+    st = scene.settle
+    if st.check_interval is not None:
+        check = st.check_interval
+    elif st.check_interval_per_particle is not None:
+        check = st.check_interval_per_particle * n
     else:
         check = REFERENCE_CHECK_INTERVAL * n / REFERENCE_N
-    if "max_steps" in st:
-        budget = st["max_steps"]
+    if st.max_steps is not None:
+        budget = st.max_steps
     else:
-        budget = st.get("max_steps_per_particle", DEFAULT_MAX_STEPS_PER_PARTICLE) * n
+        per = st.max_steps_per_particle
+        budget = (DEFAULT_MAX_STEPS_PER_PARTICLE if per is None else per) * n
     return max(1, int(round(check))), max(1, int(round(budget)))
 
 
 def settle_params(scene) -> mc.SettleParams:
-    """The SettleParams of a validated MC scene (per-particle counts resolved)."""
+    """The settle rule of an MC scene, per-particle counts resolved.
+
+    Parameters
+    ----------
+    scene : Scene
+
+    Returns
+    -------
+    simcore.mc.SettleParams
+        Lengths in d, beta in 1/(m g d), counts in steps."""
+    scene = as_scene(scene)
     check, budget = settle_counts(scene)
-    st = {k: v for k, v in scene["settle"].items()
-          if k not in ("check_interval_per_particle", "max_steps_per_particle")}
-    st.update(check_interval=check, max_steps=budget)
+    st = scene.settle
     try:
-        return mc.SettleParams(**st)
+        return mc.SettleParams(beta=st.beta, delta0=st.delta0, delta_min=st.delta_min,
+                               adapt_interval=st.adapt_interval, adapt_factor=st.adapt_factor,
+                               adapt_acceptance=st.adapt_acceptance, check_interval=check,
+                               tolerance=st.tolerance, consecutive=st.consecutive, max_steps=budget,
+                               monitor=st.monitor, height_tolerance=st.height_tolerance)
     except ValueError as exc:
         raise SceneError(f"settle: {exc}") from None
 
 
 def build_mc(scene, bed=None) -> mc.MCSimulation:
+    """The MC simulation of a scene (`bed`: as for build_simulation)."""
+    scene = as_scene(scene)
     settle = settle_params(scene)
-    tap = scene["tap"]
-    ini = scene["initial"]
+    tap = scene.tap
+    ini = scene.initial
     positions = None
-    if ini["state"] == "file":
+    if ini.state == "file":
         positions = initial_bed(scene)[0] if bed is None else bed
-        dmin, ymin = mc.overlap_report(np.array(positions), scene["box"]["lx"], scene["box"]["lz"])
+        dmin, ymin = mc.overlap_report(np.array(positions), scene.box.lx, scene.box.lz)
         if dmin < 1.0 - 1e-9 or ymin < 0.5 - 1e-9:
-            raise SceneError(f"initial.path: {ini['path']} has overlapping spheres (closest centres "
+            raise SceneError(f"initial.path: {ini.path} has overlapping spheres (closest centres "
                              f"{dmin:.6f} d, lowest centre {ymin:.6f} d; hard spheres need >= 1 d and >= 0.5 d)")
     return mc.MCSimulation(
-        n=scene["n_particles"], obs=observation_params(scene), settle=settle,
-        tap=mc.TapParams(mode=tap["mode"], gamma=tap.get("gamma"), lam=tap.get("lam"),
-                         match_gamma=tap.get("match_gamma")),
-        initial=mc.InitialParams(state=ini["state"], fill_fraction=ini["fill_fraction"],
-                                 pour_delta0=scene["pour"]["delta0"], settle=ini["settle"],
+        n=scene.n_particles, obs=observation_params(scene), settle=settle,
+        tap=mc.TapParams(mode=tap.mode, gamma=tap.gamma, lam=tap.lam, match_gamma=tap.match_gamma),
+        initial=mc.InitialParams(state=ini.state, fill_fraction=ini.fill_fraction,
+                                 pour_delta0=scene.pour.delta0, settle=ini.settle,
                                  positions=positions))
 
 
 # --- DEM -----------------------------------------------------------------------
 
 def _material(m):
-    return Material(diameter=float(m["diameter"]), density=float(m["density"]),
-                    restitution=float(m["restitution"]), friction=float(m["friction"]),
-                    k1=float(m["k1"]), k0_over_k1=float(m["k0_over_k1"]))
+    return Material(diameter=float(m.diameter), density=float(m.density),
+                    restitution=float(m.restitution), friction=float(m.friction),
+                    k1=float(m.k1), k0_over_k1=float(m.k0_over_k1))
 
 
 def _drive(dr, diameter, g):
-    """The Drive of a validated drive section: A from amplitude_over_d or Gamma here, or
+    """The Drive of a drive section: A from amplitude_over_d or Gamma here, or
     (epsilon) at run time from the bed before the first tap.  A tap's duration is
     already in its frequency (f = 1/(2 duration), analysis.config.scene)."""
-    f = float(dr["frequency"])
+    f = float(dr.frequency)
     eps = None
-    if dr.get("amplitude_over_d") is not None:
-        a = float(dr["amplitude_over_d"]) * diameter
-    elif dr.get("Gamma") is not None:
-        a = Drive.amplitude_from_gamma(float(dr["Gamma"]), f, g)
+    if dr.amplitude_over_d is not None:
+        a = float(dr.amplitude_over_d) * diameter
+    elif dr.Gamma is not None:
+        a = Drive.amplitude_from_gamma(float(dr.Gamma), f, g)
     else:
-        a, eps = None, float(dr["epsilon"])
-    thr = dr["relax_ke_threshold"]
-    return Drive(mode=dr["mode"], frequency=f, amplitude=a, duration=dr["duration"],
-                 relax_time=float(dr["relax_time"]),
+        a, eps = None, float(dr.epsilon)
+    thr = dr.relax_ke_threshold
+    return Drive(mode=dr.mode, frequency=f, amplitude=a, duration=dr.duration,
+                 relax_time=float(dr.relax_time),
                  relax_ke_threshold=None if thr is None else float(thr),
-                 relax_max=float(dr["relax_max"]), epsilon=eps)
+                 relax_max=float(dr.relax_max), epsilon=eps)
 
 
 def _integrator(ig):
-    dt = ig["dt"]
+    dt = ig.dt
     return Integrator(dt=None if dt == "auto" else float(dt),
-                      steps_per_collision=float(ig["steps_per_collision"]),
-                      force_dt=bool(ig["force_dt"]), skin=float(ig["skin"]),
-                      overlap_limit=float(ig["overlap_limit"]), energy_growth=float(ig["energy_growth"]),
-                      check_interval=int(ig["check_interval"]))
+                      steps_per_collision=float(ig.steps_per_collision),
+                      force_dt=bool(ig.force_dt), skin=float(ig.skin),
+                      overlap_limit=float(ig.overlap_limit), energy_growth=float(ig.energy_growth),
+                      check_interval=int(ig.check_interval))
 
 
-def dem_params(scene: dict) -> DEMParams:
-    """The DEMParams of a validated DEM scene."""
-    mat = _material(scene["material"])
-    g = float(scene["gravity"])
-    ini, pour, rec = scene["initial"], scene["pour"], scene["record"]
-    state = ini["state"]
+def dem_params(scene) -> DEMParams:
+    """The DEM parameters of a scene.
+
+    Parameters
+    ----------
+    scene : Scene
+        A DEM scene.
+
+    Returns
+    -------
+    simcore.dem.DEMParams
+        Box lengths in d, everything else in SI units."""
+    scene = as_scene(scene)
+    mat = _material(scene.material)
+    g = float(scene.gravity)
+    ini, pour, rec = scene.initial, scene.pour, scene.record
+    state = ini.state
     return DEMParams(
-        n=int(scene["n_particles"]), lx=float(scene["box"]["lx"]), lz=float(scene["box"]["lz"]),
-        material=mat, gravity=g, integrator=_integrator(scene["integrator"]),
-        drive=_drive(scene["drive"], mat.diameter, g),
-        pour=Pour(fill_fraction=float(ini["fill_fraction"]), ke_threshold=float(pour["ke_threshold"]),
-                  max_time=float(pour["max_time"])),
-        record=Record(nu_time_series=bool(rec["nu_time_series"]), series_interval=float(rec["series_interval"])),
+        n=int(scene.n_particles), lx=float(scene.box.lx), lz=float(scene.box.lz),
+        material=mat, gravity=g, integrator=_integrator(scene.integrator),
+        drive=_drive(scene.drive, mat.diameter, g),
+        pour=Pour(fill_fraction=float(ini.fill_fraction), ke_threshold=float(pour.ke_threshold),
+                  max_time=float(pour.max_time)),
+        record=Record(nu_time_series=bool(rec.nu_time_series), series_interval=float(rec.series_interval)),
         initial="given" if state == "file" else state,
-        settle_initial=bool(ini["settle"]) if state == "file" else True)
+        settle_initial=bool(ini.settle) if state == "file" else True)
 
 
-def build_dem(scene: dict, bed=None) -> DEMSimulation:
-    """The DEM simulation of a validated scene.  The seed enters only through the
-    random streams the runner passes to prepare() (the pour placement)."""
+def build_dem(scene, bed=None) -> DEMSimulation:
+    """The DEM simulation of a scene (`bed`: as for build_simulation).  The seed enters
+    only through the random streams the realization passes to prepare() (the pour
+    placement)."""
+    scene = as_scene(scene)
     params = dem_params(scene)
     positions = None
     if params.initial == "given":

@@ -11,12 +11,16 @@ import copy
 import functools
 import math
 import re
+from dataclasses import dataclass, field, fields
 from importlib import resources
 
 import jsonschema
 import yaml
 
 from simcore.box import Box
+
+from analysis.config.sections import (BedSource, DriveSpec, Initial, IntegratorSpec, Material, Observe, Pour,
+                                      ProfileSchedule, RecordSpec, Settle, Tap)
 
 MODEL_SECTIONS = {"mc": ("tap", "settle", "pour"),
                   "dem": ("material", "drive", "integrator", "record", "pour")}
@@ -376,3 +380,121 @@ def _check_semantics(scene):
         if "Gamma" in drv and scene["gravity"] <= 0:
             raise SceneError(f"gravity: {scene['gravity']}: a drive given by drive.Gamma = a (2 pi f)^2 / g "
                              "needs gravity > 0 (give drive.amplitude_over_d instead)")
+
+
+# --- the typed scene -------------------------------------------------------------
+#
+# A validated mapping becomes a `Scene` once, in `Scene.from_mapping`: one frozen
+# record per section, named as the schema names it, holding the values exactly as
+# the mapping has them (no conversion: the simulation is built from the same numbers).
+# Everything below the command line reads these records; the mapping itself is kept
+# read-only for what is written verbatim into a realization file's attributes.
+
+
+_SECTIONS = {"box": Box, "initial": Initial, "observe": Observe, "tap": Tap, "settle": Settle, "pour": Pour,
+             "material": Material, "drive": DriveSpec, "integrator": IntegratorSpec, "record": RecordSpec}
+_NESTED = {(Observe, "profiles"): ProfileSchedule, (Initial, "source"): BedSource}
+
+
+def _as_tuple(value):
+    return tuple(_as_tuple(v) for v in value) if isinstance(value, list) else value
+
+
+def _record(cls, value, key):
+    """The frozen record `cls` of the section `value` (a mapping) at the dotted `key`."""
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise SceneError(f"{key}: a section must be a mapping, not {type(value).__name__}")
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(map(str, set(value) - names))
+    if unknown:
+        raise SceneError(f"{key}: unknown keys {unknown}")
+    kwargs = {}
+    for name, v in value.items():
+        nested = _NESTED.get((cls, name))
+        kwargs[name] = _record(nested, v, f"{key}.{name}") if nested else _as_tuple(v)
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise SceneError(f"{key}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One realization's physics and outputs, typed: built once from a validated scene
+    mapping (`Scene.from_mapping`, `Scene.load`), read by everything below the command
+    line.  Two scenes compare equal when every parameter is equal; `mapping` is the
+    validated mapping (a copy) for what is written verbatim into a file's attributes.
+    Sections a model does not have are None (MC: no material, gravity, drive,
+    integrator, record; DEM: no tap, settle)."""
+    model: str
+    n_particles: int
+    box: Box
+    taps: int = None
+    seed: int = None
+    initial: Initial = None
+    observe: Observe = None
+    pour: Pour = None
+    tap: Tap = None
+    settle: Settle = None
+    material: Material = None
+    gravity: float = None               # m s-2
+    drive: DriveSpec = None
+    integrator: IntegratorSpec = None
+    record: RecordSpec = None
+    _mapping: dict = field(default=None, compare=False, repr=False)
+
+    @classmethod
+    def from_mapping(cls, mapping):
+        """The typed scene of a validated scene mapping (`validate`), or of the scene a
+        realization file recorded.
+
+        Parameters
+        ----------
+        mapping : dict
+            A validated scene: every default filled in.
+
+        Returns
+        -------
+        Scene
+            Raises SceneError for a mapping that is not a scene (unknown keys, a
+            section that is not a mapping)."""
+        if not isinstance(mapping, dict):
+            raise SceneError("a scene must be a mapping of keys to values")
+        names = {f.name for f in fields(cls)} - {"_mapping"}
+        unknown = sorted(map(str, set(mapping) - names))
+        if unknown:
+            raise SceneError(f"unknown keys {unknown}")
+        kwargs = {k: (_record(_SECTIONS[k], v, k) if k in _SECTIONS else v) for k, v in mapping.items()}
+        try:
+            return cls(**kwargs, _mapping=copy.deepcopy(mapping))
+        except TypeError as exc:
+            raise SceneError(str(exc)) from None
+
+    @classmethod
+    def load(cls, path, overrides=()):
+        """The typed scene of a scene file with `key=value` overrides (see `load`)."""
+        return cls.from_mapping(load(path, overrides))
+
+    @property
+    def mapping(self) -> dict:
+        """The validated scene mapping (a copy: the scene itself cannot be changed through it)."""
+        return copy.deepcopy(self._mapping)
+
+    def with_run(self, seed, taps):
+        """This scene with the seed and the number of taps of a run."""
+        m = self.mapping
+        m["seed"], m["taps"] = seed, taps
+        return Scene.from_mapping(m)
+
+    def with_bed_source(self, source):
+        """This scene with `initial.source` (a mapping: file, sha256, tap, model, conversion)."""
+        m = self.mapping
+        return Scene.from_mapping({**m, "initial": {**m["initial"], "source": source}})
+
+    def sections_differing(self, other):
+        """The sections (top-level keys) whose parameters differ from `other`'s, the run's
+        seed and taps aside: empty when a file of `other` continues this realization."""
+        return sorted(f.name for f in fields(self) if f.compare and f.name not in ("taps", "seed")
+                      and getattr(self, f.name) != getattr(other, f.name))
