@@ -1,20 +1,50 @@
 """The `taprelax` command line."""
 import argparse
 import sys
+from dataclasses import dataclass
 
 from analysis.config import scene as scenes
 
 
+@dataclass(frozen=True)
+class CatalogEntry:
+    """What the catalog records of a run: the database, the realization a segment belongs
+    to (its row; None: the output itself), the taps of the whole realization (None: the
+    run's), the sweep and the swept scene keys."""
+    catalog: str = None
+    realization: str = None
+    realization_taps: int = None
+    sweep: str = None
+    swept: tuple = ()
+
+
+def _segment_of(args):
+    """The workflow segment of a command line (`taprelax simulate`: the whole realization)."""
+    from analysis.run.realization import Segment
+    return Segment(first_tap=getattr(args, "first_tap", 0), start_from=getattr(args, "start_from", None),
+                   supersede=tuple(getattr(args, "supersede", ())),
+                   supersede_older=getattr(args, "supersede_older", False),
+                   record_failure=getattr(args, "record_failure", False))
+
+
+def _catalog_entry_of(args):
+    return CatalogEntry(catalog=args.catalog, realization=getattr(args, "realization", None),
+                        realization_taps=getattr(args, "realization_taps", None),
+                        sweep=getattr(args, "sweep", None),
+                        swept=tuple(k for k in getattr(args, "swept", "").split(",") if k))
+
+
 def _simulate(args):
-    from analysis.run.runner import check_output
+    from analysis.run.output import check_output
     from analysis.store.files import locked
     try:
-        sc = scenes.load(args.scene, args.set)
+        sc = scenes.Scene.load(args.scene, args.set)
     except scenes.SceneError as exc:
         text = str(exc)
         raise scenes.SceneError(text if args.scene in text else f"{args.scene}: {text}") from None
-    seed = sc["seed"] if args.seed is None else args.seed
-    taps = sc["taps"] if args.taps is None else args.taps
+    segment, entry = _segment_of(args), _catalog_entry_of(args)
+    seed = sc.seed if args.seed is None else args.seed
+    taps = sc.taps if args.taps is None else args.taps
     if taps < 0:
         raise scenes.SceneError(f"--taps must be >= 0, got {taps}")
     if seed < 0:
@@ -23,21 +53,21 @@ def _simulate(args):
         raise scenes.SceneError(f"--seed must be at most 2^63 - 1 = {SEED_MAX} (stored as a netCDF int64), got {seed}")
     if taps > TAPS_MAX:
         raise scenes.SceneError(f"--taps must be at most {TAPS_MAX}, got {taps}")
-    if not 0 <= args.first_tap <= taps:
-        raise scenes.SceneError(f"--first-tap must be between 0 and --taps ({taps}), got {args.first_tap}")
+    if not 0 <= segment.first_tap <= taps:
+        raise scenes.SceneError(f"--first-tap must be between 0 and --taps ({taps}), got {segment.first_tap}")
     if not args.checkpoint_seconds >= 0:       # NaN too: it would never save progress
         raise scenes.SceneError(f"--checkpoint-seconds must be >= 0 (inf: no progress saves), "
                                 f"got {args.checkpoint_seconds}")
-    if (args.first_tap > 0) != (args.start_from is not None):
+    if (segment.first_tap > 0) != (segment.start_from is not None):
         raise scenes.SceneError("--start-from (the part before) goes with --first-tap > 0, and only with it")
-    sc["seed"], sc["taps"] = seed, taps
+    sc = sc.with_run(seed, taps)
     from analysis.config.build import bed_provenance
     sc, bed = bed_provenance(sc)   # a bed read from a file: which file (SHA-256), tap, model, conversion
     _check_memory(sc, taps, args.scene)
     check_output(args.out, sc, seed, taps, resume=args.resume, scene_path=args.scene)
     _terminate_cleanly()
     with locked(args.out):
-        _run(args, sc, seed, taps, bed)
+        _run(args, sc, seed, taps, bed, segment, entry)
 
 
 class Terminated(BaseException):
@@ -60,30 +90,36 @@ def _check_memory(sc, taps, what):
     """Refuse a run the machine cannot hold, before allocating anything."""
     import psutil
     from analysis.run.cost import memory_bytes
-    need = memory_bytes(sc, taps)
+    need = memory_bytes(sc.mapping, taps)
     have = psutil.virtual_memory().available
     if need > have:
         raise scenes.SceneError(
-            f"{what}: this run needs about {need / 1e9:.3g} GB of memory (n_particles={sc['n_particles']}, "
-            f"box {sc['box']['lx']} x {sc['box']['lz']} d, {taps} taps, observe.bin_width="
-            f"{sc['observe']['bin_width']}); this machine has {have / 1e9:.3g} GB available")
+            f"{what}: this run needs about {need / 1e9:.3g} GB of memory (n_particles={sc.n_particles}, "
+            f"box {sc.box.lx} x {sc.box.lz} d, {taps} taps, observe.bin_width="
+            f"{sc.observe.bin_width}); this machine has {have / 1e9:.3g} GB available")
 
 
-def _run(args, sc, seed, taps, bed):
-    from analysis.run.runner import simulate, progress_bar
-    realization_path = args.realization or args.out
-    total = args.realization_taps if args.realization_taps is not None else taps
+def progress_bar():
+    """A tqdm factory when stderr is a terminal, else None."""
+    if not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+    return lambda **kw: tqdm(unit="tap", desc="taps", **kw)
+
+
+def _run(args, sc, seed, taps, bed, segment, entry):
+    from analysis.run.realization import simulate
+    realization_path = entry.realization or args.out
+    total = entry.realization_taps if entry.realization_taps is not None else taps
     cat = None
-    if args.catalog:
+    if entry.catalog:
         from analysis.store.catalog import Catalog
-        cat = Catalog(args.catalog)
-        cat.start(realization_path, sc, seed, total, sweep=args.sweep,
-                  swept=[k for k in args.swept.split(",") if k], taps_done=args.first_tap - 1)
+        cat = Catalog(entry.catalog)
+        cat.start(realization_path, sc.mapping, seed, total, sweep=entry.sweep,
+                  swept=list(entry.swept), taps_done=segment.first_tap - 1)
     try:
-        ds = simulate(sc, seed, taps, args.out, resume=args.resume, progress=progress_bar(),
-                      checkpoint_seconds=args.checkpoint_seconds, first_tap=args.first_tap,
-                      start_from=args.start_from, supersede=args.supersede, record_failure=args.record_failure,
-                      supersede_older=args.supersede_older, bed=bed)
+        ds = simulate(sc, seed, taps, args.out, resume=args.resume, segment=segment,
+                      checkpoint_seconds=args.checkpoint_seconds, progress=progress_bar(), bed=bed)
     except BaseException as exc:
         if cat:
             cat.failed(realization_path, f"{type(exc).__name__}: {exc}", segment=args.out)
@@ -94,7 +130,7 @@ def _run(args, sc, seed, taps, bed):
         if failed:
             own = not str(ds.attrs.get("reason", "")).startswith("the segment before failed")
             cat.failed(realization_path, ds.attrs["reason"], segment=args.out if own else None)
-        elif args.realization:
+        elif entry.realization:
             cat.progress(realization_path, int(ds.attrs["taps_done"]))
         else:
             cat.complete(args.out)
@@ -102,13 +138,13 @@ def _run(args, sc, seed, taps, bed):
     wall = float(ds["wall_time"].values.sum())
     span = f"taps={ds.attrs['first_tap']}..{ds.attrs['taps_done']}"
     state = f" FAILED: {ds.attrs['reason']}" if failed else ""
-    print(f"{args.out}: {sc['model']} N={sc['n_particles']} seed={seed} {span} "
+    print(f"{args.out}: {sc.model} N={sc.n_particles} seed={seed} {span} "
           + (f"nu({ds.attrs['first_tap']})={nu[0]:.4f} nu({ds.attrs['taps_done']})={nu[-1]:.4f} " if len(nu) else "")
           + f"wall={wall:.1f}s{state}")
 
 
 def _combine(args):
-    from analysis.run.runner import combine_files
+    from analysis.run.combine import combine_files
     from analysis.store.files import locked
     _plain_output(args.out, args.parts)
     with locked(args.out):
@@ -256,10 +292,8 @@ def _configuration_errors():
     return tuple(errors)
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(prog="taprelax", description="granular tapping simulations and their analysis")
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("simulate", help="run one realization of a scene and write its netCDF file")
+def _run_options(p):
+    """The options a person uses to run a realization (`simulate`, and `segment`)."""
     p.add_argument("scene", help="scene YAML (see config/scenes/)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene key, e.g. --set tap.gamma=0.3 (repeatable)")
@@ -270,6 +304,11 @@ def main(argv=None):
                    help="continue the realization in --out (and its saved progress in OUT.parts/) to --taps")
     p.add_argument("--checkpoint-seconds", type=float, default=300.0,
                    help="save progress as a part in OUT.parts/ this often (default 300 s; inf: never)")
+    p.add_argument("--catalog", help="results database to record the run in (e.g. results/catalog.sqlite)")
+
+
+def _segment_options(p):
+    """The options only the workflow uses (`segment`)."""
     p.add_argument("--first-tap", type=int, default=0,
                    help="write only taps FIRST..TAPS (a segment of a chained realization; needs --start-from)")
     p.add_argument("--start-from", metavar="PART", help="the part (segment file) ending at tap FIRST-1 whose state this continues")
@@ -282,9 +321,22 @@ def main(argv=None):
                    help="a failed run writes --out with status 'failed' and the reason, and exits 0 (the workflow's mode)")
     p.add_argument("--realization", metavar="FILE", help="the realization a segment belongs to (its catalog row)")
     p.add_argument("--realization-taps", type=int, help="taps of the whole realization (catalog), default --taps")
-    p.add_argument("--catalog", help="results database to record the run in (e.g. results/catalog.sqlite)")
     p.add_argument("--sweep", help="sweep name recorded in the catalog")
     p.add_argument("--swept", default="", help="comma-separated swept scene keys recorded in the catalog")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="taprelax", description="granular tapping simulations and their analysis")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("simulate", help="run one realization of a scene and write its netCDF file")
+    _run_options(p)
+    p.set_defaults(func=_simulate)
+
+    what = ("(workflow) run one segment of a chained realization: what the workflow's rules run; "
+            "every option of simulate, and the workflow's")
+    p = sub.add_parser("segment", help=what, description=what[len("(workflow) "):])
+    _run_options(p)
+    _segment_options(p)
     p.set_defaults(func=_simulate)
 
     p = sub.add_parser("combine", help="combine the parts (segments) of a realization into its file")
@@ -350,7 +402,7 @@ def main(argv=None):
              + ("same command with --resume" if kept else "same command (with --resume to continue saved progress)"))
         return 143
     except Exception as exc:
-        from analysis.run.runner import RunFailed
+        from analysis.run.output import RunFailed
         from analysis.store.files import OutputBusy
         if isinstance(exc, (RunFailed, OutputBusy)):
             _say("run failed", exc)
@@ -392,10 +444,10 @@ def _log_traceback(argv):
 
 
 if __name__ == "__main__":
-    if sys.argv[1:2] == ["simulate"]:
-        # A simulation never holds dask arrays, but xarray imports dask.array (1.4 s, half of
-        # a small job's start-up) for the first Variable it builds whenever dask is
-        # installed; every workflow job runs this module.  dask marked absent in this
-        # process only: xarray then takes it as not installed.
+    if sys.argv[1:2] in (["simulate"], ["segment"]):
+        # A simulation never holds dask arrays, but xarray imports dask.array for the
+        # first Variable it builds whenever dask is installed, a large part of a small
+        # job's start-up; every workflow job runs this module.  dask marked absent in
+        # this process only: xarray then takes it as not installed.
         sys.modules.setdefault("dask", None)
     sys.exit(main())

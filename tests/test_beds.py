@@ -89,7 +89,7 @@ def test_a_bed_file_is_read_hashed_and_converted_once_per_run(dem_bed, tmp_path,
     real = build.initial_bed
 
     def counted(scene):
-        calls.append(scene["initial"]["path"])
+        calls.append(scene.initial.path)
         return real(scene)
     monkeypatch.setattr(build, "initial_bed", counted)
     out = tmp_path / "mc.nc"

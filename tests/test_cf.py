@@ -84,20 +84,20 @@ def test_every_kind_of_file_passes_the_cf_check(tmp_path, checker):
     can ask for, plus a comparison."""
     from analysis.present.kinds import product
     from analysis.present.products import comparison, ensemble_dataset
-    from analysis.run import runner
+    from analysis.run.realization import Segment, simulate
     from analysis.stats.ensemble import cube, open_cube, records
     from analysis.store.realization import encoding
     files, rows = [], []
     for gamma, seed in itertools.product([0.2, 0.4], [0, 1]):
         scene = load(TINY, [f"tap.gamma={gamma}", "observe.snapshots=[0, 2]", "taps=2"])
         files.append(tmp_path / f"g{gamma}_s{seed}.nc")
-        runner.simulate(scene, seed, 2, files[-1])
+        simulate(scene, seed, 2, files[-1])
         rows.append({"gamma": gamma, "seed": seed})
     first, segment = tmp_path / "seg_a.nc", tmp_path / "seg_b.nc"
-    runner.simulate(dict(scene, taps=1), 5, 1, first)
-    runner.simulate(dict(scene, taps=2), 5, 2, segment, first_tap=2, start_from=first)
+    simulate(dict(scene, taps=1), 5, 1, first)
+    simulate(dict(scene, taps=2), 5, 2, segment, segment=Segment(first_tap=2, start_from=first))
     dem = tmp_path / "dem.nc"
-    runner.simulate(load(ROOT / "config/scenes/dem_small.yaml", DEM_FAST + ["taps=0"]), 0, 0, dem)
+    simulate(load(ROOT / "config/scenes/dem_small.yaml", DEM_FAST + ["taps=0"]), 0, 0, dem)
     table = pd.DataFrame(rows)
     analyses = ["nu_vs_tap", "nu_vs_parameter", "fits", "profiles", "coordination", "voronoi"]
     write_atomic(ensemble_dataset(cube(files, table).load(), analyses), tmp_path / "ensemble.nc")

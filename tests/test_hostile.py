@@ -12,7 +12,7 @@ from analysis.config.scene import SceneError, load
 from analysis.config.sweep import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
-MC_TINY = ROOT / "config" / "scenes" / "mc_tiny.yaml"
+MC_TINY = ROOT / ".test" / "config" / "scenes" / "mc_tiny.yaml"
 DEM_SMALL = ROOT / "config" / "scenes" / "dem_small.yaml"
 
 
@@ -463,12 +463,12 @@ def test_a_scene_the_machine_cannot_hold_is_refused_before_allocating(capsys, tm
 
 
 def test_an_unexpected_error_prints_one_line_and_logs_the_traceback(capsys, tmp_path, scene, monkeypatch):
-    import analysis.run.runner as runner
+    import analysis.run.realization as run
     monkeypatch.setenv("TAPRELAX_LOG_DIR", str(tmp_path))
 
     def broken(*a, **k):
         raise TypeError("a bug")
-    monkeypatch.setattr(runner, "simulate", broken)
+    monkeypatch.setattr(run, "simulate", broken)
     rc, err = cli(capsys, "simulate", scene, "--taps", "0", "--out", tmp_path / "x.nc")
     assert rc == 1 and err.startswith("taprelax: internal error: TypeError: a bug") and len(err.splitlines()) == 1
     (log,) = tmp_path.glob("taprelax-*.log")
@@ -490,10 +490,10 @@ def test_a_second_run_on_the_same_output_fails_at_once(capsys, tmp_path, scene):
 
 
 def test_an_unwritable_output_folder_or_attribute_is_refused_before_simulating(capsys, tmp_path, scene, monkeypatch):
-    import analysis.run.runner as runner
+    from analysis.run.realization import Realization
     from analysis.store import realization
     ran = []
-    monkeypatch.setattr(runner.Realization, "run", lambda self, **k: ran.append(1))
+    monkeypatch.setattr(Realization, "run", lambda self, **k: ran.append(1))
     real_write = realization.write_realization
 
     def refuse_probe(ds, path):
@@ -708,7 +708,7 @@ def test_plan_never_alters_a_foreign_database(capsys, tmp_path):
 def test_supersede_never_removes_a_file_that_is_not_of_this_realization(capsys, tmp_path, scene):
     other = tmp_path / "keep.yaml"
     other.write_text("precious: 1\n")
-    rc, err = cli(capsys, "simulate", scene, "--taps", "0", "--out", tmp_path / "r.nc", "--supersede", other,
+    rc, err = cli(capsys, "segment", scene, "--taps", "0", "--out", tmp_path / "r.nc", "--supersede", other,
                   "--supersede", scene)
     assert rc == 0 and other.read_text() == "precious: 1\n" and scene.is_file()
     assert "not continuing from (nor removing)" in err
@@ -747,10 +747,10 @@ def test_a_corrupt_start_from_part_is_set_aside_and_the_segment_runs_from_the_st
     seg = tmp_path / "seg"
     first = seg / "taps~0-1.nc"
     assert cli(capsys, "simulate", scene, "--taps", "1", "--out", first)[0] == 0
-    assert cli(capsys, "simulate", scene, "--taps", "2", "--first-tap", "2", "--start-from", first,
+    assert cli(capsys, "segment", scene, "--taps", "2", "--first-tap", "2", "--start-from", first,
                "--out", tmp_path / "reference.nc")[0] == 0
     first.write_bytes(first.read_bytes()[:2000])                    # truncated, as by a full disk
-    rc, err = cli(capsys, "simulate", scene, "--taps", "2", "--first-tap", "2", "--start-from", first,
+    rc, err = cli(capsys, "segment", scene, "--taps", "2", "--first-tap", "2", "--start-from", first,
                   "--out", seg / "taps~2-2.nc")
     assert rc == 0 and "set aside" in err and "taps~0-1.nc" in err, err
     assert not first.exists() and len(list(seg.glob("taps~0-1.nc.corrupt-*"))) == 1
@@ -780,7 +780,7 @@ def test_a_lock_left_by_a_killed_run_does_not_block_the_next(capsys, tmp_path, s
     import time
     import shutil
     import xarray as xr
-    from analysis.run.runner import parts_dir
+    from analysis.run.chain import parts_dir
     from analysis.store.files import lock_path
     out = tmp_path / "r.nc"
     proc = subprocess.Popen([sys.executable, "-m", "analysis.cli", "simulate", str(scene), "--taps", "100000",

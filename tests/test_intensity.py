@@ -142,7 +142,7 @@ def test_a_dem_file_and_the_catalog_carry_every_intensity_and_answer_a_query_by_
     fast = ["--set", "n_particles=72", "--set", "box={lx: 4.0, lz: 4.0}", "--set", "drive.Gamma=null"]
     db = tmp_path / "catalog.sqlite"
     out = tmp_path / "eps.nc"
-    assert main(["simulate", str(DEM_SMALL), *fast, "--set", "drive.epsilon=1.2", "--taps", "1",
+    assert main(["segment", str(DEM_SMALL), *fast, "--set", "drive.epsilon=1.2", "--taps", "1",
                  "--out", str(out), "--catalog", str(db), "--swept", "drive.epsilon"]) == 0
     with xr.open_dataset(out) as ds:
         h = float(ds["height"].sel(tap=0))
@@ -155,7 +155,7 @@ def test_a_dem_file_and_the_catalog_carry_every_intensity_and_answer_a_query_by_
         assert np.isnan(ds["drive_epsilon"].sel(tap=0)) and float(ds["dem_lift_energy"].sel(tap=1)) > 0
     # a second realization by Gamma: its epsilon follows from its own bed, and is not 1.2
     other = tmp_path / "gamma.nc"
-    assert main(["simulate", str(DEM_SMALL), *fast, "--set", "drive.Gamma=1.5", "--taps", "1",
+    assert main(["segment", str(DEM_SMALL), *fast, "--set", "drive.Gamma=1.5", "--taps", "1",
                  "--out", str(other), "--catalog", str(db), "--swept", "drive.Gamma"]) == 0
     df = Catalog(db).realizations(where={"epsilon": 1.2})
     assert [Path(p).name for p in df["path"]] == ["eps.nc"]

@@ -141,25 +141,26 @@ def break_tap(monkeypatch, at, exc):
 
 
 def test_a_failing_tap_keeps_the_completed_taps_and_resume_finishes_them(tmp_path, monkeypatch):
-    from analysis.run import runner
+    from analysis.run.realization import RunFailed, simulate
+    from analysis.run.chain import parts_dir
     from analysis.config.scene import load
     scene = load(SMALL, ["n_particles=144", "settle.check_interval_per_particle=350"])
     long = tmp_path / "long.nc"
-    runner.simulate(scene, 5, 3, long)
+    simulate(scene, 5, 3, long)
     out = tmp_path / "r.nc"
     break_tap(monkeypatch, 2, FloatingPointError("injected failure in tap 2"))
-    with pytest.raises(runner.RunFailed, match="injected failure in tap 2"):
-        runner.simulate(scene, 5, 3, out)
+    with pytest.raises(RunFailed, match="injected failure in tap 2"):
+        simulate(scene, 5, 3, out)
     assert not out.exists()                                 # nothing that looks complete
-    parts = sorted(runner.parts_dir(out).glob("*.nc"))
+    parts = sorted(parts_dir(out).glob("*.nc"))
     assert [p.name for p in parts] == ["taps~0-1.nc"]
     with xr.open_dataset(parts[0]) as ds:
         assert ds.attrs["status"] == "partial" and ds.attrs["taps_done"] == 1
     with pytest.raises(SceneError, match="--resume"):       # the saved taps are never overwritten silently
-        runner.simulate(scene, 5, 3, out)
+        simulate(scene, 5, 3, out)
     monkeypatch.undo()
-    runner.simulate(scene, 5, 3, out, resume=True)
-    assert not runner.parts_dir(out).exists()
+    simulate(scene, 5, 3, out, resume=True)
+    assert not parts_dir(out).exists()
     assert_same_realization(long, out)
 
 
@@ -171,7 +172,8 @@ def test_an_interrupted_run_keeps_its_completed_taps_and_resume_finishes_them(tm
     with the state before tap 3, the message says where, and --resume finishes the run bit
     for bit."""
     from analysis import cli
-    from analysis.run import runner
+    from analysis.run.realization import simulate
+    from analysis.run.chain import parts_dir
     extra = ["--set", "n_particles=144", "--set", "settle.check_interval_per_particle=350", "--seed", "5",
              "--taps", "4"]
     long = tmp_path / "long.nc"
@@ -183,25 +185,25 @@ def test_an_interrupted_run_keeps_its_completed_taps_and_resume_finishes_them(tm
     assert main(["simulate", SMALL, *extra, "--out", str(out)]) == (130 if interrupt == "KeyboardInterrupt" else 143)
     err = capsys.readouterr().err
     assert not out.exists() and "Traceback" not in err
-    parts = sorted(runner.parts_dir(out).glob("*.nc"))
+    parts = sorted(parts_dir(out).glob("*.nc"))
     assert [p.name for p in parts] == ["taps~0-2.nc"]
-    assert f"the completed taps 0..2 are kept in {runner.parts_dir(out)}/ (continue with --resume)" in err, err
+    assert f"the completed taps 0..2 are kept in {parts_dir(out)}/ (continue with --resume)" in err, err
     with xr.open_dataset(parts[0]) as ds:
         assert ds.attrs["status"] == "partial" and ds.attrs["taps_done"] == 2
     monkeypatch.undo()
     assert main(["simulate", SMALL, *extra, "--out", str(out), "--resume"]) == 0
-    assert not runner.parts_dir(out).exists()
+    assert not parts_dir(out).exists()
     assert_same_realization(long, out)
 
 
 def test_progress_saves_are_parts_and_the_result_equals_one_run(tmp_path):
     """checkpoint_seconds=0 saves a part after every tap: each save writes only its own taps,
     and the combined file is bit for bit the uninterrupted run."""
-    from analysis.run import runner
+    from analysis.run.realization import Realization, simulate
     scene = load(SMALL, ["n_particles=144", "settle.check_interval_per_particle=350"])
     long, saved = tmp_path / "long.nc", tmp_path / "saved.nc"
-    runner.simulate(scene, 6, 3, long)
-    r = runner.Realization(scene, 6, 3, saved)
+    simulate(scene, 6, 3, long)
+    r = Realization(scene, 6, 3, saved)
     r.run(checkpoint_seconds=0.0)
     names = [p.name for p in r.written]
     assert names == ["taps~0-1.nc", "taps~2-2.nc"]      # the first save after tap 1; tap 3 is the unsaved tail
@@ -214,21 +216,22 @@ def test_progress_saves_are_parts_and_the_result_equals_one_run(tmp_path):
 
 
 def test_segments_started_from_the_part_before_combine_to_one_run(tmp_path):
-    from analysis.run import runner
+    from analysis.run.realization import Segment, simulate
+    from analysis.run.combine import combine_files
     scene = load(SMALL, ["n_particles=144", "settle.check_interval_per_particle=350"])
     long = tmp_path / "long.nc"
-    runner.simulate(dict(scene, taps=4), 2, 4, long)
+    simulate(dict(scene, taps=4), 2, 4, long)
     a, b, c = (tmp_path / f"{k}.nc" for k in "abc")
-    runner.simulate(dict(scene, taps=1), 2, 1, a)
-    runner.simulate(dict(scene, taps=3), 2, 3, b, first_tap=2, start_from=a)
-    runner.simulate(dict(scene, taps=4), 2, 4, c, first_tap=4, start_from=b)
+    simulate(dict(scene, taps=1), 2, 1, a)
+    simulate(dict(scene, taps=3), 2, 3, b, segment=Segment(first_tap=2, start_from=a))
+    simulate(dict(scene, taps=4), 2, 4, c, segment=Segment(first_tap=4, start_from=b))
     with xr.open_dataset(b) as ds:
         assert list(ds["tap"].values) == [2, 3] and ds.attrs["first_tap"] == 2
     out = tmp_path / "combined.nc"
-    runner.combine_files([a, b, c], out)
+    combine_files([a, b, c], out)
     assert_same_realization(long, out)
     with pytest.raises(ValueError, match="not contiguous"):
-        runner.combine_files([a, c], tmp_path / "gap.nc")
+        combine_files([a, c], tmp_path / "gap.nc")
 
 
 def test_profiles_follow_their_schedule_and_per_tap_scalars_every_tap(tmp_path):
@@ -256,7 +259,8 @@ def test_a_file_of_the_older_format_is_refused_with_how_to_regenerate(tmp_path, 
 def test_a_failed_segment_is_recorded_and_the_next_one_says_why(tmp_path, monkeypatch):
     """The workflow's mode (record_failure): a failing tap writes the output with status
     failed, its reason and the taps before it; the segment after it does not run."""
-    from analysis.run import runner
+    from analysis.run.realization import Segment, simulate
+    from analysis.run.combine import combine_files
     from simcore import mc
     scene = load(SMALL, ["n_particles=144", "settle.check_interval_per_particle=350"])
     real_tap = mc.MCSimulation.tap
@@ -268,11 +272,11 @@ def test_a_failed_segment_is_recorded_and_the_next_one_says_why(tmp_path, monkey
 
     monkeypatch.setattr(mc.MCSimulation, "tap", failing_tap)
     first, second = tmp_path / "a.nc", tmp_path / "b.nc"
-    ds = runner.simulate(dict(scene, taps=3), 5, 3, first, record_failure=True)
+    ds = simulate(dict(scene, taps=3), 5, 3, first, segment=Segment(record_failure=True))
     assert ds.attrs["status"] == "failed" and "injected failure in tap 2" in ds.attrs["reason"]
     with xr.open_dataset(first) as f:
         assert f.attrs["status"] == "failed" and list(f["tap"].values) == [0, 1]
-    ds = runner.simulate(dict(scene, taps=5), 5, 5, second, first_tap=4, start_from=first, record_failure=True)
+    ds = simulate(dict(scene, taps=5), 5, 5, second, segment=Segment(first_tap=4, start_from=first, record_failure=True))
     assert ds.attrs["status"] == "failed" and "the segment before failed" in ds.attrs["reason"]
-    combined = runner.combine_files([first, second], tmp_path / "r.nc")
+    combined = combine_files([first, second], tmp_path / "r.nc")
     assert combined.attrs["status"] == "failed" and list(combined["tap"].values) == [0, 1]

@@ -193,7 +193,7 @@ def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir, t
     while victim is None and time.time() < deadline:
         for p in psutil.process_iter(["cmdline"]):
             argv = p.info["cmdline"] or []
-            if "simulate" in argv and "--out" in argv and "taps~21-40.nc" in " ".join(argv) \
+            if "segment" in argv and "--out" in argv and "taps~21-40.nc" in " ".join(argv) \
                     and _cwd(p) == workdir.resolve():              # this test's job, not another run's
                 victim = p
                 break

@@ -37,7 +37,7 @@ rule simulate_mc:
         runtime=runtime_minutes,
         realization_taps=lambda wc: SWEEPS[wc.sweep].taps,   # for the catalog; a resource, not a rerun trigger
     shell:
-        "{TAPRELAX} simulate {input.scene:q} {params.args} --realization-taps {resources.realization_taps:q} "
+        "{TAPRELAX} segment {input.scene:q} {params.args} --realization-taps {resources.realization_taps:q} "
         "--out {output:q} > {log:q} 2>&1"
 
 

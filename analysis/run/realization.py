@@ -1,0 +1,321 @@
+"""Running one realization: prepare, tap, observe, record, write.
+
+A realization talks to a model only through the simulation interface
+(`simcore.Simulation`: prepare, tap, positions_in_d, floor_height_in_d,
+checkpoint, restore, diagnostics; `simcore.RecordsTimeSeries` when a model
+records nu against time).  Tap k draws from `stage_rng(seed, k)`, so a realization
+resumed from a saved state continues exactly as an uninterrupted run would.
+
+Progress is saved as *parts* (analysis.store.realization): every
+`checkpoint_seconds` the taps recorded since the last save go to a new file
+`<out>.parts/taps~A-B.nc` with the state after tap B, so a save costs the same
+whatever the number of taps done.  The records also stay in memory (a few
+hundred bytes a tap), so when all taps are done `out` is written from them in
+one go and the parts are removed; parts are read back only when a run resumes
+from them.  A run that fails or is killed keeps its parts: `--resume`
+continues from the last one.
+
+An output may cover only taps first_tap..taps (a workflow `Segment`): it then
+starts from the state at the end of `start_from`, the part before it.
+"""
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from simcore import RecordsTimeSeries, Simulation
+from simcore.observables import observe
+from simcore.rng import stage_rng
+
+from analysis.config.build import as_scene, build_simulation, observation_params
+from analysis.config.scene import Scene, SceneError
+from analysis.run.chain import earlier_part, find_chain, incompatibility, mismatch, older_segments, part_name, \
+    parts_dir
+from analysis.run.output import RunFailed, remove, write_failed, write_or_keep
+from analysis.store import realization
+from analysis.store.realization import RealizationFormatError
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Where a workflow segment's state comes from and how it ends.
+
+    first_tap: the first tap the output holds (0: the whole realization).
+    start_from: the part ending at tap first_tap - 1 whose final state this output
+    continues (required when first_tap > 0).  supersede: older files of this
+    output (same first tap, fewer taps): continued from when they match, removed
+    once the output is written; supersede_older: also the older segment files
+    beside the output (`older_segments`).  record_failure: a failed run writes the
+    output with status "failed" and its reason (and the completed taps) instead
+    of raising."""
+    first_tap: int = 0
+    start_from: Path = None
+    supersede: tuple = ()
+    supersede_older: bool = False
+    record_failure: bool = False
+
+
+WHOLE = Segment()
+
+
+class Realization:
+    """One run of taps first_tap..taps of (scene, seed) into `out`, with its records in memory.
+
+    Parameters
+    ----------
+    scene : Scene
+    seed : int
+    taps : int
+        The last tap to run.
+    out : str or Path
+        The realization file (its parts go to parts_dir(out)).
+    first_tap : int
+        The first tap this output holds.
+    bed : numpy.ndarray, optional
+        The positions (in d) of the scene's bed file (analysis.config.build.bed_provenance)."""
+
+    def __init__(self, scene, seed, taps, out, first_tap=0, bed=None):
+        scene = as_scene(scene)
+        self.scene, self.seed, self.taps, self.out = scene, int(seed), int(taps), Path(out)
+        self.first_tap = int(first_tap)
+        try:
+            self.sim: Simulation = build_simulation(scene, bed)
+        except (ValueError, OverflowError) as exc:      # simcore's records refuse what they cannot run
+            if isinstance(exc, SceneError):
+                raise
+            raise SceneError(str(exc)) from None
+        self.obs = observation_params(scene)
+        self.kept_profile = realization.profile_schedule(scene.mapping)
+        self.wanted_snapshots = set(scene.observe.snapshots)
+        self.chain = []            # parts of earlier runs holding taps first_tap .. run_from - 1
+        self.written = []          # parts this run saved (its records stay in memory too)
+        self.state_before_failure = None   # (positions, checkpoint) before a tap that failed
+        self.next_tap = self.first_tap
+        self._fresh()
+
+    def _fresh(self):
+        """This run's records and snapshots start at the next tap; none of them saved yet."""
+        self.records, self.snapshots, self.run_from, self.saved = [], {}, self.next_tap, 0
+
+    def _record(self, k, diag, wall):
+        pos = self.sim.positions_in_d()
+        rec = observe(pos, self.obs, self.sim.floor_height_in_d())
+        if not self.kept_profile(k):
+            for name in realization.SCHEDULED:
+                del rec[name]
+        rec.update(diag)
+        rec["wall_time"] = wall
+        series = self.sim.time_series() if isinstance(self.sim, RecordsTimeSeries) else None
+        if series is not None:
+            rec["series_time"], rec["series_nu"] = series["t"], series["nu"]
+        self.records.append(rec)
+        if k in self.wanted_snapshots:
+            self.snapshots[k] = pos.copy()
+        self.next_tap = k + 1
+
+    def continue_from(self, chain):
+        """Take the saved parts `chain` of earlier runs (contiguous from first_tap) as done
+        and restore the state at the end of the last one."""
+        last = realization.open_realization(chain[-1])
+        self.sim.restore(realization.state_of(last))
+        self.chain = list(chain)
+        self.next_tap = int(last.attrs["taps_done"]) + 1
+        self._fresh()
+
+    def catch_up(self, earlier):
+        """Reach the state after tap first_tap - 1 when the part before this one is unreadable:
+        from the state at the end of `earlier` (an older part of this realization) or, with
+        None, from the start; the taps in between run again, bit for bit, unrecorded."""
+        if earlier is not None:
+            ds = realization.open_realization(earlier)
+            self.sim.restore(realization.state_of(ds))
+            k0 = int(ds.attrs["taps_done"]) + 1
+        else:
+            self.sim.prepare(stage_rng(self.seed, 0))
+            k0 = 1
+        for k in range(k0, self.first_tap):
+            self.sim.tap(k, stage_rng(self.seed, k))
+            if isinstance(self.sim, RecordsTimeSeries):
+                self.sim.time_series()          # what a recorded tap would have taken out
+        print(f"taprelax: ran taps {k0}..{self.first_tap - 1} again from "
+              f"{earlier if earlier is not None else 'the start'}", file=sys.stderr)
+
+    def restore_state(self, path):
+        """Start from the state at the end of another part (the segment before this one)."""
+        ds = realization.open_realization(path)
+        problem = mismatch(ds, self.scene, self.seed)
+        if problem:
+            raise SceneError(f"--start-from: {path} {problem}")
+        if int(ds.attrs["taps_done"]) != self.first_tap - 1:
+            raise SceneError(f"--start-from: {path} ends at tap {ds.attrs['taps_done']}, "
+                             f"this part starts at tap {self.first_tap}")
+        self.sim.restore(realization.state_of(ds))
+
+    def dataset(self, state=None, reason=None, since=0):
+        """The dataset of this run's taps from its record `since` on; `state` = (positions,
+        checkpoint) taken before a tap that failed, else the simulation's current state."""
+        positions, checkpoint = state or (self.sim.positions_in_d(), self.sim.checkpoint())
+        first = self.run_from + since
+        snapshots = {t: p for t, p in self.snapshots.items() if t >= first}
+        return realization.build_dataset(
+            self.scene.mapping, self.seed, self.records[since:], self.obs.bin_centres, positions,
+            snapshots, checkpoint, self.sim.diagnostics, self.taps, first_tap=first, reason=reason)
+
+    def save_part(self, state=None):
+        """Write the taps since the last save, and the state, as a part: constant work per
+        save whatever the taps done (the records stay in memory for the final write)."""
+        if len(self.records) == self.saved:
+            return
+        path = parts_dir(self.out) / part_name(self.run_from + self.saved, self.next_tap - 1)
+        realization.write_realization(self.dataset(state, since=self.saved), path)
+        self.written.append(path)
+        self.saved = len(self.records)
+
+    def result(self, reason=None):
+        """The whole output: the parts of earlier runs (read once) and this run's taps."""
+        pieces = [realization.open_realization(p) for p in self.chain]
+        if self.records or not pieces:
+            pieces.append(self.dataset(state=self.state_before_failure, reason=reason))
+        ds = realization.combine(pieces)
+        if reason:
+            ds.attrs.update(status="failed", reason=str(reason))
+        return ds
+
+    def run(self, progress=None, checkpoint_seconds=300.0):
+        """Run the taps from the next one to `taps`, saving a part every
+        `checkpoint_seconds` (s) of wall time; `progress`: a tqdm-like factory or None."""
+        if self.next_tap == 0:
+            t0 = time.perf_counter()
+            diag = self.sim.prepare(stage_rng(self.seed, 0))
+            self._record(0, diag, time.perf_counter() - t0)
+        last_save = time.perf_counter()
+        bar = progress(total=self.taps - self.first_tap, initial=self.next_tap - self.first_tap) if progress else None
+        for k in range(self.next_tap, self.taps + 1):
+            before = (self.sim.positions_in_d().copy(), self.sim.checkpoint())
+            t0 = time.perf_counter()
+            try:
+                diag = self.sim.tap(k, stage_rng(self.seed, k))
+            except Exception:
+                # keep every completed tap: they and the state before the failing one become a part
+                self.state_before_failure = before
+                self.save_part(before)
+                raise
+            except BaseException as exc:
+                # interrupted (Ctrl-C, a scheduler's SIGTERM at its time limit): the taps done since
+                # the last progress save are kept the same way, for --resume
+                self.save_part(before)
+                if self.written:
+                    exc.add_note(f"the completed taps {self.first_tap}..{k - 1} are kept in "
+                                 f"{parts_dir(self.out)}/ (continue with --resume)")
+                raise
+            self._record(k, diag, time.perf_counter() - t0)
+            if bar:
+                bar.update(1)
+                bar.set_postfix(nu=f"{self.records[-1]['nu']:.4f}")
+            if time.perf_counter() - last_save > checkpoint_seconds and k < self.taps:
+                self.save_part()
+                last_save = time.perf_counter()
+        if bar:
+            bar.close()
+
+
+def simulate(scene, seed, taps, out, *, resume=False, segment=WHOLE, checkpoint_seconds=300.0,
+             progress=None, bed=None):
+    """Run (or continue) one realization's taps and write them to `out`.
+
+    Parameters
+    ----------
+    scene : Scene
+        The typed scene (a validated mapping is typed on entry).
+    seed : int
+        The realization's seed: tap k draws from stage_rng(seed, k).
+    taps : int
+        The last tap to run.
+    out : str or Path
+        The realization (or segment) file to write.
+    resume : bool
+        Continue from `out` and from the parts of an unfinished run in parts_dir(out)
+        (a different scene is an error).
+    segment : Segment
+        The taps first_tap..taps of a workflow segment: where its state comes from,
+        what it supersedes, whether a failure is written rather than raised.
+    checkpoint_seconds : float
+        Save progress as a part this often, in s of wall time (inf: never).
+    progress : callable, optional
+        A tqdm-like factory for a progress bar.
+    bed : numpy.ndarray, optional
+        The positions (in d) of the scene's bed file (analysis.config.build.bed_provenance),
+        so that it is not read again.
+
+    Returns
+    -------
+    xarray.Dataset
+        The written realization (status "complete", "partial" or "failed")."""
+    scene = as_scene(scene)
+    out = Path(out)
+    first_tap, start_from, record_failure = segment.first_tap, segment.start_from, segment.record_failure
+    r = Realization(scene, seed, taps, out, first_tap, bed)
+    pdir = parts_dir(out)
+    saved = sorted(pdir.glob("taps~*.nc")) if pdir.is_dir() else []
+    if saved and not resume:
+        raise SceneError(f"{pdir} holds the saved taps of an unfinished run: add --resume to continue it, "
+                         "or remove that folder to start afresh")
+    if resume and out.exists():
+        problem = incompatibility(out, scene, seed, taps)
+        if problem:
+            raise SceneError(f"--resume: {out} {problem}")
+    supersede = list(segment.supersede)
+    if segment.supersede_older:   # older segment files beside `out`: same first tap, fewer taps
+        supersede += older_segments(out, first_tap, taps)
+    superseded = []               # only files of this realization are continued from and removed, never others
+    for p in map(Path, supersede):
+        problem = incompatibility(p, scene, seed, taps) if p.is_file() else None
+        if problem:
+            print(f"taprelax: not continuing from (nor removing) {p}: it {problem}", file=sys.stderr)
+        elif p.is_file():
+            superseded.append(p)
+    candidates = ([out] if resume and out.exists() else []) + superseded + saved
+    upstream, earlier = None, None
+    if start_from is not None:
+        try:
+            upstream = realization.open_realization(start_from)
+        except RealizationFormatError as exc:
+            # a truncated or garbage part before this one: set it aside (the workflow rebuilds
+            # it) and start from the last good earlier part of this realization, or afresh
+            from analysis.store.files import set_aside
+            set_aside(start_from, f"cannot be read ({str(exc).removeprefix(str(start_from) + ' ')})")
+            earlier = earlier_part(start_from, scene, seed, first_tap, taps)
+    if upstream is not None:
+        if upstream.attrs.get("status") == "failed":
+            if not record_failure:
+                raise RunFailed(f"{start_from} holds a failed run: {upstream.attrs.get('reason')}")
+            # nothing to run: record the upstream failure (a combine stops at the first failed part)
+            reason = f"the segment before failed ({start_from}): {upstream.attrs.get('reason')}"
+            print(f"taprelax: not run: {reason}", file=sys.stderr)
+            ds = upstream.assign_attrs(reason=reason)
+            realization.write_realization(ds, out)
+            return ds
+    chain = find_chain(candidates, scene, seed, first_tap, taps)
+    if chain:
+        r.continue_from(chain)
+    elif upstream is not None:
+        r.restore_state(start_from)
+    try:
+        if start_from is not None and upstream is None and not chain:
+            r.catch_up(earlier)
+        r.run(progress=progress, checkpoint_seconds=checkpoint_seconds)
+    except Exception as exc:
+        reason = f"{type(exc).__name__}: {exc}"
+        if not record_failure:
+            where = f"; the completed taps are kept in {pdir}/ (continue with --resume)" if r.written else ""
+            raise RunFailed(f"{reason}{where}") from exc
+        return write_failed(r, out, reason)
+    ds = r.result()
+    write_or_keep(ds, out, r)
+    remove(r.chain + r.written, keep=out)
+    remove(superseded, keep=out)
+    if pdir.is_dir() and not any(pdir.iterdir()):
+        pdir.rmdir()
+    return ds
+
+
