@@ -1,4 +1,4 @@
-"""Stiff and extreme cases (issue 6; docs/EXTREMES.md lists each case and its outcome).
+"""Stiff and extreme cases (docs/EXTREMES.md lists each case and its outcome).
 
 Each case either works with a measured, stated error, or is refused up front with a
 message naming the parameter and the bound.  Refusals of scenes go through the CLI
