@@ -27,7 +27,17 @@ DEFAULT_MAX_STEPS_PER_PARTICLE = 50_000  # the schema's "default 50000 per parti
 
 
 def as_scene(scene) -> Scene:
-    """`scene` as a typed Scene: itself, or the Scene of a validated scene mapping."""
+    """A scene as a typed Scene.
+
+    Parameters
+    ----------
+    scene : Scene or dict
+        A Scene, or a validated scene mapping (analysis.config.scene.validate).
+
+    Returns
+    -------
+    Scene
+        `scene` itself, or the Scene of the mapping."""
     return scene if isinstance(scene, Scene) else Scene.from_mapping(scene)
 
 
@@ -268,7 +278,18 @@ def settle_params(scene) -> mc.SettleParams:
 
 
 def build_mc(scene, bed=None) -> mc.MCSimulation:
-    """The MC simulation of a scene (`bed`: as for build_simulation)."""
+    """The MC simulation of a scene.
+
+    Parameters
+    ----------
+    scene : Scene
+        An MC scene.
+    bed : numpy.ndarray, shape (n_particles, 3), optional
+        As for build_simulation (positions in d).
+
+    Returns
+    -------
+    simcore.mc.MCSimulation"""
     scene = as_scene(scene)
     settle = settle_params(scene)
     tap = scene.tap
@@ -353,9 +374,19 @@ def dem_params(scene) -> DEMParams:
 
 
 def build_dem(scene, bed=None) -> DEMSimulation:
-    """The DEM simulation of a scene (`bed`: as for build_simulation).  The seed enters
-    only through the random streams the realization passes to prepare() (the pour
-    placement)."""
+    """The DEM simulation of a scene.  The seed enters only through the random streams
+    the realization passes to prepare() (the pour placement).
+
+    Parameters
+    ----------
+    scene : Scene
+        A DEM scene.
+    bed : numpy.ndarray, shape (n_particles, 3), optional
+        As for build_simulation (positions in d).
+
+    Returns
+    -------
+    simcore.dem.DEMSimulation"""
     scene = as_scene(scene)
     params = dem_params(scene)
     positions = None

@@ -474,7 +474,19 @@ class Scene:
 
     @classmethod
     def load(cls, path, overrides=()):
-        """The typed scene of a scene file with `key=value` overrides (see `load`)."""
+        """The typed scene of a scene file.
+
+        Parameters
+        ----------
+        path : str or Path
+            A scene YAML file.
+        overrides : sequence of str
+            `key.sub=value` strings applied before validation (`apply_overrides`).
+
+        Returns
+        -------
+        Scene
+            Raises SceneError naming the key of anything invalid."""
         return cls.from_mapping(load(path, overrides))
 
     @property
@@ -483,18 +495,49 @@ class Scene:
         return copy.deepcopy(self._mapping)
 
     def with_run(self, seed, taps):
-        """This scene with the seed and the number of taps of a run."""
+        """This scene with the seed and the number of taps of a run.
+
+        Parameters
+        ----------
+        seed : int
+            The realization's seed.
+        taps : int
+            The last tap the run writes.
+
+        Returns
+        -------
+        Scene"""
         m = self.mapping
         m["seed"], m["taps"] = seed, taps
         return Scene.from_mapping(m)
 
     def with_bed_source(self, source):
-        """This scene with `initial.source` (a mapping: file, sha256, tap, model, conversion)."""
+        """This scene with the provenance of the bed it starts from.
+
+        Parameters
+        ----------
+        source : dict
+            file, sha256, tap, model and conversion of the bed
+            (analysis.config.build.initial_bed).
+
+        Returns
+        -------
+        Scene
+            With `initial.source`, appended to the `initial` section."""
         m = self.mapping
         return Scene.from_mapping({**m, "initial": {**m["initial"], "source": source}})
 
     def sections_differing(self, other):
-        """The sections (top-level keys) whose parameters differ from `other`'s, the run's
-        seed and taps aside: empty when a file of `other` continues this realization."""
+        """The sections whose parameters differ from `other`'s, the run's seed and taps aside.
+
+        Parameters
+        ----------
+        other : Scene
+
+        Returns
+        -------
+        list of str
+            The top-level scene keys, sorted; empty when a file of `other` may
+            continue a realization of this scene."""
         return sorted(f.name for f in fields(self) if f.compare and f.name not in ("taps", "seed")
                       and getattr(self, f.name) != getattr(other, f.name))

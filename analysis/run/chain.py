@@ -34,7 +34,17 @@ def parts_dir(out):
 
 
 def part_name(first, last):
-    """The file name of the part (or segment) holding taps `first`..`last`."""
+    """The file name of a part (or segment).
+
+    Parameters
+    ----------
+    first, last : int
+        The first and the last tap it holds.
+
+    Returns
+    -------
+    str
+        `taps~FIRST-LAST.nc`."""
     return f"taps~{first}-{last}.nc"
 
 

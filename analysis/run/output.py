@@ -74,8 +74,21 @@ def check_output(out, scene, seed, taps, resume=False, scene_path=None):
 
 
 def refuse_overwrite(out, scene, seed, taps):
-    """Raise SceneError when a run of `scene` (seed, up to tap `taps`) may not overwrite
-    the existing file `out` (see `not_of_scene`)."""
+    """Refuse to overwrite an existing file that a run may not replace (`not_of_scene`).
+
+    Parameters
+    ----------
+    out : str or Path
+        An existing file.
+    scene : Scene
+    seed : int
+    taps : int
+        The last tap the run writes.
+
+    Returns
+    -------
+    None
+        Raises SceneError naming --out and why."""
     problem = not_of_scene(out, scene, seed, taps)
     if problem:
         raise SceneError(f"--out {out}: exists and {problem}; refusing to overwrite it "
@@ -83,9 +96,22 @@ def refuse_overwrite(out, scene, seed, taps):
 
 
 def not_of_scene(out, scene, seed, taps):
-    """Why a run of `scene` (seed, up to tap `taps`) may not overwrite the existing file `out`,
-    or None: it is not a realization of that scene, it is another seed's, or it holds more
-    taps than the run will write (a rerun with fewer taps would throw them away)."""
+    """Why a run may not overwrite the existing file `out`: it is not a realization of the
+    scene, it is another seed's, or it holds more taps than the run will write (a rerun
+    with fewer taps would throw them away).
+
+    Parameters
+    ----------
+    out : str or Path
+    scene : Scene
+    seed : int
+    taps : int
+        The last tap the run writes.
+
+    Returns
+    -------
+    str or None
+        The reason, worded to follow the file's name; None when it may."""
     try:
         ds = realization.open_realization(out)
     except RealizationFormatError as exc:
@@ -176,7 +202,14 @@ def write_failed(run, out, reason):
 
 
 def remove(paths, keep):
-    """Remove the files `paths` that exist, but never `keep` (the output)."""
+    """Remove files of a finished run.
+
+    Parameters
+    ----------
+    paths : iterable of str or Path
+        Files to remove where they exist.
+    keep : str or Path
+        The output: never removed, even when it is among `paths`."""
     for p in paths:
         p = Path(p)
         if p.exists() and p.resolve() != Path(keep).resolve():

@@ -114,8 +114,13 @@ class Realization:
         self.next_tap = k + 1
 
     def continue_from(self, chain):
-        """Take the saved parts `chain` of earlier runs (contiguous from first_tap) as done
-        and restore the state at the end of the last one."""
+        """Take the saved parts of earlier runs as done and restore the state at the end
+        of the last one.
+
+        Parameters
+        ----------
+        chain : list of Path
+            Parts contiguous from first_tap, in tap order (`find_chain`)."""
         last = realization.open_realization(chain[-1])
         self.sim.restore(realization.state_of(last))
         self.chain = list(chain)
@@ -123,9 +128,13 @@ class Realization:
         self._fresh()
 
     def catch_up(self, earlier):
-        """Reach the state after tap first_tap - 1 when the part before this one is unreadable:
-        from the state at the end of `earlier` (an older part of this realization) or, with
-        None, from the start; the taps in between run again, bit for bit, unrecorded."""
+        """Reach the state after tap first_tap - 1 when the part before this one is
+        unreadable; the taps in between run again, bit for bit, unrecorded.
+
+        Parameters
+        ----------
+        earlier : Path or None
+            An older part of this realization to start from; None: from the start."""
         if earlier is not None:
             ds = realization.open_realization(earlier)
             self.sim.restore(realization.state_of(ds))
@@ -141,7 +150,13 @@ class Realization:
               f"{earlier if earlier is not None else 'the start'}", file=sys.stderr)
 
     def restore_state(self, path):
-        """Start from the state at the end of another part (the segment before this one)."""
+        """Start from the state at the end of the segment before this one.
+
+        Parameters
+        ----------
+        path : str or Path
+            A part of this realization ending at tap first_tap - 1; anything else is a
+            SceneError naming --start-from."""
         ds = realization.open_realization(path)
         problem = mismatch(ds, self.scene, self.seed)
         if problem:
@@ -152,8 +167,22 @@ class Realization:
         self.sim.restore(realization.state_of(ds))
 
     def dataset(self, state=None, reason=None, since=0):
-        """The dataset of this run's taps from its record `since` on; `state` = (positions,
-        checkpoint) taken before a tap that failed, else the simulation's current state."""
+        """The dataset of this run's taps.
+
+        Parameters
+        ----------
+        state : tuple, optional
+            (positions in d, checkpoint) taken before a tap that failed; None: the
+            simulation's current state.
+        reason : str, optional
+            Why the run failed (status "failed").
+        since : int
+            The first of this run's records to include.
+
+        Returns
+        -------
+        xarray.Dataset
+            A part in the realization format (analysis.store.realization)."""
         positions, checkpoint = state or (self.sim.positions_in_d(), self.sim.checkpoint())
         first = self.run_from + since
         snapshots = {t: p for t, p in self.snapshots.items() if t >= first}
@@ -163,7 +192,12 @@ class Realization:
 
     def save_part(self, state=None):
         """Write the taps since the last save, and the state, as a part: constant work per
-        save whatever the taps done (the records stay in memory for the final write)."""
+        save whatever the taps done (the records stay in memory for the final write).
+
+        Parameters
+        ----------
+        state : tuple, optional
+            As for `dataset`."""
         if len(self.records) == self.saved:
             return
         path = parts_dir(self.out) / part_name(self.run_from + self.saved, self.next_tap - 1)
@@ -172,7 +206,16 @@ class Realization:
         self.saved = len(self.records)
 
     def result(self, reason=None):
-        """The whole output: the parts of earlier runs (read once) and this run's taps."""
+        """The whole output: the parts of earlier runs (read once) and this run's taps.
+
+        Parameters
+        ----------
+        reason : str, optional
+            Why the run failed (status "failed").
+
+        Returns
+        -------
+        xarray.Dataset"""
         pieces = [realization.open_realization(p) for p in self.chain]
         if self.records or not pieces:
             pieces.append(self.dataset(state=self.state_before_failure, reason=reason))
@@ -182,8 +225,14 @@ class Realization:
         return ds
 
     def run(self, progress=None, checkpoint_seconds=300.0):
-        """Run the taps from the next one to `taps`, saving a part every
-        `checkpoint_seconds` (s) of wall time; `progress`: a tqdm-like factory or None."""
+        """Run the taps from the next one to `taps`.
+
+        Parameters
+        ----------
+        progress : callable, optional
+            A tqdm-like factory for a progress bar.
+        checkpoint_seconds : float
+            Save a part this often, in s of wall time (inf: never)."""
         if self.next_tap == 0:
             t0 = time.perf_counter()
             diag = self.sim.prepare(stage_rng(self.seed, 0))
