@@ -38,7 +38,7 @@ rule simulate_mc:
         runtime=runtime_minutes,
         realization_taps=lambda wc: SWEEPS[wc.sweep].taps,   # for the catalog; a resource, not a rerun trigger
     shell:
-        "{params.taprelax} simulate {input.scene:q} {params.args} --realization-taps {resources.realization_taps:q} "
+        "{params.taprelax} segment {input.scene:q} {params.args} --realization-taps {resources.realization_taps:q} "
         "--out {output:q} > {log:q} 2>&1"
 
 
