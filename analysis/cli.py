@@ -242,6 +242,10 @@ def _plain_output(out, inputs):
 def _plan(args):
     from analysis.run.cost import plan
     table = plan(args.config, args.db)
+    if table.empty:
+        print(f"{args.config}: no sweeps, so no realizations to estimate "
+              "(a work-precision configuration times its own runs as it goes)")
+        return
     _show(table, "table")
     print(f"total: {table['realizations'].sum()} realizations in {table['jobs'].sum()} jobs, "
           f"{table['core_hours'].sum():.3g} core-hours, longest job {table['longest_job_hours'].max():.3g} h, "

@@ -77,3 +77,18 @@ def test_realizations_linked_through_a_bed_are_not_grouped(tmp_path):
     alone = {sweep for indent, sweep in jobs if not indent}
     assert grouped and not grouped & linked, grouped
     assert linked <= alone
+
+
+@pytest.mark.parametrize("name", CONFIGS)
+def test_taprelax_plan_answers_for_every_shipped_config(name, tmp_path, monkeypatch, capsys):
+    """`taprelax plan CONFIG`, as the README and config/README.md show it, exits 0 on every
+    shipped configuration and prints no internal error (a work-precision configuration has
+    no sweeps to estimate, and says so)."""
+    from analysis.cli import main
+    for folder in ("config", ".test"):
+        shutil.copytree(ROOT / folder, tmp_path / folder)
+    monkeypatch.chdir(tmp_path)
+    assert main(["plan", name]) in (0, None)
+    out = capsys.readouterr()
+    assert "internal error" not in out.out + out.err
+    assert ("no sweeps" in out.out) if name == "config/workprecision.yaml" else ("core-hours" in out.out)

@@ -299,8 +299,8 @@ def test_reference_pour_and_taps(mu):
 def test_a_frictional_bed_computes_with_no_subnormal_number():
     """Walton's bracket is exactly 0 for a sliding contact and for a listed pair that does
     not touch; its cube root from 0 once started at 2^-342, whose cube is subnormal, and
-    an Intel core takes a microcode assist for every subnormal operand (the law pass of a
-    bed at rest ran 1.2x slower).  Through the settle of a frictional bed and a tap
+    an Intel core takes a microcode assist for every subnormal operand, which slows the
+    law pass of a bed at rest.  Through the settle of a frictional bed and a tap
     (sliding, separating, landing and resting contacts), the x86 status flags may record
     neither a subnormal operand nor an underflow."""
     drive = Drive(frequency=15.0, amplitude=0.3 * 0.02, relax_time=0.05)

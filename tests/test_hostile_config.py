@@ -90,8 +90,8 @@ def test_the_workflow_quotes_every_path_it_hands_to_a_shell():
     for smk in (ROOT / "workflow" / "rules").glob("*.smk"):
         for command in re.findall(r'shell:\s*\n\s*((?:"[^"\n]*"\s*)+)', smk.read_text()):
             for field in re.findall(r"\{([^{}]+)\}", command):
-                assert field.endswith(":q") or field in ("TAPRELAX", "params.args"), (smk.name, field)
-            assert "taprelax " not in command.replace("{TAPRELAX} ", ""), smk.name
+                assert field.endswith(":q") or field in ("params.taprelax", "params.args"), (smk.name, field)
+            assert "taprelax " not in command.replace("{params.taprelax} ", ""), smk.name
 
 
 # --- YAML itself: duplicate keys, tags, alias bombs, binary files --------------------------

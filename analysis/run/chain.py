@@ -13,7 +13,7 @@ from pathlib import Path
 import yaml
 
 from analysis.config.scene import Scene, SceneError
-from analysis.store import realization
+from analysis.store import reading, realization
 from analysis.store.realization import RealizationFormatError
 
 
@@ -63,12 +63,12 @@ def mismatch(ds, scene, seed):
     str or None
         The reason, worded to follow the file's name."""
     try:
-        old_scene = yaml.safe_load(ds.attrs["scene"])
+        old_scene = reading.recorded_scene(ds)
     except yaml.YAMLError:
         return "is not a taprelax realization (its scene attribute is not YAML)"
     if not isinstance(old_scene, dict):
         return "is not a taprelax realization (its scene attribute is not a mapping)"
-    old_seed = int(ds.attrs["seed"])
+    old_seed = reading.recorded_seed(ds)
     if old_seed != int(seed):
         return f"was run with seed {old_seed}, not {seed}"
     try:
@@ -106,8 +106,8 @@ def _examine(path, scene, seed, taps):
         ds = realization.open_realization(path)
     except RealizationFormatError as exc:
         return str(exc).removeprefix(f"{path} "), None
-    done = int(ds.attrs["taps_done"])
-    span = (int(ds.attrs.get("first_tap", 0)), done)
+    done = reading.taps_done(ds)
+    span = (reading.first_tap(ds), done)
     problem = mismatch(ds, scene, seed)
     if problem:
         return problem, span

@@ -1,11 +1,9 @@
 """Combining the parts (workflow segments) of a realization into its file."""
 from pathlib import Path
 
-import yaml
-
 from analysis.config.scene import Scene
 from analysis.run.output import refuse_overwrite
-from analysis.store import realization
+from analysis.store import reading, realization
 
 
 def combine_files(paths, out):
@@ -30,7 +28,7 @@ def combine_files(paths, out):
             break
     ds = realization.combine(parts)
     if Path(out).is_file():
-        refuse_overwrite(out, Scene.from_mapping(yaml.safe_load(ds.attrs["scene"])), int(ds.attrs["seed"]),
-                         int(ds.attrs["taps_done"]))
+        refuse_overwrite(out, Scene.from_mapping(reading.recorded_scene(ds)), reading.recorded_seed(ds),
+                         reading.taps_done(ds))
     realization.write_realization(ds, out)
     return ds

@@ -7,17 +7,12 @@ moves per particle.  DEM: (motion + relaxation time) / dt steps per tap.  When
 the catalog already holds complete realizations of the same model and N, their
 measured wall time per tap is used instead.
 
-The rates are deliberately below the fastest we measured.  The neighbour-row MC
-kernel gave 1.0e7 trial moves/s on a loaded 2.0 GHz Xeon, 1.43e7 on the 2-vCPU
-development machine when it landed, and 2.5e7 there after the cheaper taps (0.92 s
-per reference tap); per sphere it runs ~0.85x as fast on beds of 55 296 spheres,
-whose rows no longer fit the cache (benchmarks/scaling.py).  The DEM at 3456
-spheres with friction: 8.3e6 (pour) to 8.6e6 (taps) when this estimate was set,
-1.2e7 at rest and 1.7e7 in a tap now, ~0.9x per sphere at 55 296.  A
-segment given in hours is sized from these rates, and a SLURM job's limit is twice
-the estimate plus 10 minutes, so an estimate on the slow side keeps jobs inside
-their limits on slower or busier nodes and large beds; raising it would also
-re-segment sweeps that are already under way.
+The planning rates are deliberately below the fastest measured ones
+(docs/PERFORMANCE.md has the current figures): a segment given in hours is sized
+from them, and a SLURM job's limit is twice the estimate plus 10 minutes, so an
+estimate on the slow side keeps jobs inside their limits on slower or busier
+nodes and on large beds, whose neighbour data no longer fit the cache.  Raising
+the rates would also re-segment sweeps that are already under way.
 """
 import math
 from pathlib import Path
@@ -26,7 +21,7 @@ import pandas as pd
 
 MC_TRIALS_PER_SECOND = 1.4e7
 MC_STEPS_PER_PARTICLE = {"pour": 8000.0, "tap": 5500.0}
-DEM_PARTICLE_STEPS_PER_SECOND = 8.0e6   # reference scene, mu = 0.1: pour 8.3e6, taps 8.6e6 (7.6e6 at rest)
+DEM_PARTICLE_STEPS_PER_SECOND = 8.0e6   # reference scene with friction (mu = 0.1), planning rate
 DEM_POUR_SECONDS = 1.5          # simulated time of a pour, s
 
 

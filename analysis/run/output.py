@@ -16,7 +16,7 @@ import numpy as np
 from analysis.config.build import as_scene
 from analysis.config.scene import SceneError
 from analysis.run.chain import mismatch, part_name, parts_dir
-from analysis.store import realization
+from analysis.store import reading, realization
 from analysis.store.realization import RealizationFormatError
 
 
@@ -121,8 +121,8 @@ def not_of_scene(out, scene, seed, taps):
     problem = mismatch(ds, scene, seed)       # not a realization, another seed's or another scene's
     if problem:
         return problem
-    if int(ds.attrs["taps_done"]) > taps:
-        return f"holds taps up to {int(ds.attrs['taps_done'])}, more than this run's {taps}"
+    if reading.taps_done(ds) > taps:
+        return f"holds taps up to {reading.taps_done(ds)}, more than this run's {taps}"
     return None
 
 
@@ -167,7 +167,7 @@ def write_or_keep(ds, out, run):
         return
     except Exception as exc:
         problem = f"{type(exc).__name__}: {exc}"
-    first, last = int(ds.attrs["first_tap"]), int(ds.attrs["taps_done"])
+    first, last = reading.first_tap(ds), reading.taps_done(ds)
     places = [(parts_dir(out) / part_name(first, last), " (run the same command with --resume to write it)"),
               (Path(tempfile.gettempdir()) / f"taprelax-kept-{os.getpid()}-{out.name}", "")]
     for place, how in places:

@@ -32,7 +32,7 @@ from analysis.config.scene import Scene, SceneError
 from analysis.run.chain import earlier_part, find_chain, incompatibility, mismatch, older_segments, part_name, \
     parts_dir
 from analysis.run.output import RunFailed, remove, write_failed, write_or_keep
-from analysis.store import realization
+from analysis.store import reading, realization
 from analysis.store.realization import RealizationFormatError
 
 
@@ -124,7 +124,7 @@ class Realization:
         last = realization.open_realization(chain[-1])
         self.sim.restore(realization.state_of(last))
         self.chain = list(chain)
-        self.next_tap = int(last.attrs["taps_done"]) + 1
+        self.next_tap = reading.taps_done(last) + 1
         self._fresh()
 
     def catch_up(self, earlier):
@@ -138,7 +138,7 @@ class Realization:
         if earlier is not None:
             ds = realization.open_realization(earlier)
             self.sim.restore(realization.state_of(ds))
-            k0 = int(ds.attrs["taps_done"]) + 1
+            k0 = reading.taps_done(ds) + 1
         else:
             self.sim.prepare(stage_rng(self.seed, 0))
             k0 = 1
@@ -161,8 +161,8 @@ class Realization:
         problem = mismatch(ds, self.scene, self.seed)
         if problem:
             raise SceneError(f"--start-from: {path} {problem}")
-        if int(ds.attrs["taps_done"]) != self.first_tap - 1:
-            raise SceneError(f"--start-from: {path} ends at tap {ds.attrs['taps_done']}, "
+        if reading.taps_done(ds) != self.first_tap - 1:
+            raise SceneError(f"--start-from: {path} ends at tap {reading.taps_done(ds)}, "
                              f"this part starts at tap {self.first_tap}")
         self.sim.restore(realization.state_of(ds))
 

@@ -6,7 +6,7 @@ these functions:
 
 - a bed, the sphere centres at one tap (`read_bed`, `bed_of`; the snapshots and
   the final positions: `snapshot_taps`, `snapshot_positions`, `final_positions`);
-- what it records: `taps_done`, `last_tap`, `recorded_scene`, `recorded_seed`,
+- what it records: `first_tap`, `taps_done`, `last_tap`, `recorded_scene`, `recorded_seed`,
   `status_of`; the whole file, loaded (`read_dataset`);
 - per-tap variables of one file (`complete_per_tap`), the time series within taps
   (`read_series`), and the per-tap variables of many files as one lazily opened
@@ -97,6 +97,22 @@ def taps_done(source):
     """
     attrs = _attrs_of(source)
     return int(attrs["taps_done"]) if "taps_done" in attrs else None
+
+
+def first_tap(source):
+    """The first tap a realization file (or part) holds: 0 for a whole realization.
+
+    Parameters
+    ----------
+    source : path, xarray.Dataset or dict
+        A realization file, a dataset read from one, or its global attributes.
+
+    Returns
+    -------
+    int
+        The first tap (taps).
+    """
+    return int(_attrs_of(source).get("first_tap", 0))
 
 
 def last_tap(ds):
