@@ -38,7 +38,7 @@ import numpy as np
 sys.path.append(str(Path(__file__).resolve().parent))      # mc_throughput's helpers; PYTHONPATH still wins
 
 from mc_throughput import machine  # noqa: E402
-from simcore.cells import cell_order  # noqa: E402
+from simcore.grid import cell_order  # noqa: E402
 from simcore.mc import SettleParams, settle, tap_lift  # noqa: E402
 from simcore.observables import ObservationParams  # noqa: E402
 from simcore.packings import random_placement  # noqa: E402

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .cells import find_pairs
+from .grid import find_pairs
 
 SPHERE_VOLUME = np.pi / 6.0  # in d^3
 MAX_CONTACTS = 16  # bins of the coordination-number distribution: 0 .. MAX_CONTACTS-1

@@ -11,7 +11,7 @@ import numpy as np
 from numba import njit
 
 from .box import wrap_lateral
-from .cells import make_geometry, empty_cells, cell_of_point, cell_insert, unit_sphere_overlaps, find_pairs
+from .grid import make_geometry, empty_cells, cell_of_point, cell_insert, unit_sphere_overlaps, find_pairs
 
 
 def region_height(n, lx, lz, fill_fraction):

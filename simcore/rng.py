@@ -28,9 +28,9 @@ def stage_rng(seed: int, stage: int) -> np.random.Generator:
 # `Generator.random` gives; `pcg64_load` / `pcg64_store` move the state between
 # the Generator and the kernel.
 
-from llvmlite import ir as _ir
-from numba import njit, types as _types
-from numba.extending import intrinsic as _intrinsic
+from numba import njit
+
+from .intrinsics import muladd128
 
 _PCG64_MULT = 0x2360ED051FC65DA44385DF649FCCF645
 _MASK64 = (1 << 64) - 1
@@ -66,32 +66,10 @@ def pcg64_jumps(inc_words, k):
     return out
 
 
-@_intrinsic
-def _muladd128(typingctx, s_hi, s_lo, a_hi, a_lo, c_hi, c_lo):
-    """(a * s + c) mod 2^128 on (hi, lo) uint64 pairs, in LLVM's native i128."""
-    u64 = _types.uint64
-    sig = _types.UniTuple(u64, 2)(u64, u64, u64, u64, u64, u64)
-
-    def codegen(context, builder, signature, args):
-        i128 = _ir.IntType(128)
-        i64 = _ir.IntType(64)
-        sixty_four = _ir.Constant(i128, 64)
-
-        def join(hi, lo):
-            return builder.or_(builder.shl(builder.zext(hi, i128), sixty_four), builder.zext(lo, i128))
-
-        r = builder.add(builder.mul(join(args[2], args[3]), join(args[0], args[1])), join(args[4], args[5]))
-        hi = builder.trunc(builder.lshr(r, sixty_four), i64)
-        lo = builder.trunc(r, i64)
-        return context.make_tuple(builder, signature.return_type, [hi, lo])
-
-    return sig, codegen
-
-
 @njit(cache=True, inline="always")
 def pcg64_advance(s_hi, s_lo, jumps, m):
     """The state m steps after (s_hi, s_lo)."""
-    return _muladd128(s_hi, s_lo, jumps[m, 0], jumps[m, 1], jumps[m, 2], jumps[m, 3])
+    return muladd128(s_hi, s_lo, jumps[m, 0], jumps[m, 1], jumps[m, 2], jumps[m, 3])
 
 
 @njit(cache=True, inline="always")

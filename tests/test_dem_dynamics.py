@@ -348,7 +348,7 @@ def test_512_bit_vectors_give_the_bits_of_256_bit_ones(tmp_path):
 
 @pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="builds for baseline x86-64")
 def test_a_cpu_without_fma_gives_the_bits_of_this_one(tmp_path):
-    """The laws' fused multiply-adds are written out (`laws.fma`, LLVM's llvm.fma), so a run
+    """The laws' fused multiply-adds are written out (`simcore.intrinsics.fma`, LLVM's llvm.fma), so a run
     has the same bits on every node of a cluster: one FMA instruction where the CPU has it,
     libm's fma where it has not.  A build for baseline x86-64 (no FMA, no AVX, scalar code)
     must give a settle and a tap bit for bit as this host's build.  Left to the compiler's

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from simcore.cells import cell_order, find_pairs
+from simcore.grid import cell_order, find_pairs
 from simcore.observables import (ObservationParams, observe, sphere_slab_volume, slab_solid_volume,
                                  free_surface_height)
 from simcore.packings import fcc_crystal, random_placement

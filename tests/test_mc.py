@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from simcore.cells import make_geometry, cells_for
+from simcore.grid import make_geometry, cells_for
 from simcore.mc import (SettleParams, mc_steps, settle, settle_monitor, tap_lift, tap_dilation,
                         dilation_matching_lift, overlap_report, CELL_CAPACITY)
 from simcore.observables import ObservationParams

@@ -8,8 +8,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from simcore import mc
-from simcore.cells import (build_neighbour_rows, find_pairs, ROW_HEAD, REV_SHIFT, ROW_SCALE, FIXED_LIMIT, ent_meta,
-                           reverse_meta, meta_rev, meta_shift_x, meta_shift_z, fixed_point_scale)
+from simcore.grid import find_pairs
+from simcore.rows import (build_neighbour_rows, ROW_HEAD, REV_SHIFT, ROW_SCALE, FIXED_LIMIT, ent_meta, reverse_meta,
+                          meta_rev, meta_shift_x, meta_shift_z, fixed_point_scale)
 from simcore.mc import SettleParams, settle, tap_lift, tap_dilation, mc_steps_rows, row_skin
 from simcore.observables import ObservationParams
 from simcore.packings import random_placement

@@ -58,7 +58,8 @@ import numpy as np
 from numba import njit
 
 from ..box import nearest_image, shift_code, code_shift
-from .laws import fma, walton_tangential_irregular, walton_tangential_regular, T_MAG, T_STAR, T_FLAG
+from ..intrinsics import fma
+from .laws import walton_tangential_irregular, walton_tangential_regular, T_MAG, T_STAR, T_FLAG
 
 BLOCK = 1024            # lanes per block
 ROW = BLOCK + 8         # a row of a block, padded by one cache line: rows 8 KiB apart would all

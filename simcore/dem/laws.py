@@ -81,8 +81,9 @@ over.  `walton_tangential` is the whole law: the regular case, else the other.
 """
 import math
 
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
+
+from ..intrinsics import bits_of, float_of, fma
 
 SLIDING_TOLERANCE = 1.0 - 1e-9   # |T| >= (1 - 1e-9) mu N counts as full sliding
 # The tangential history record of a contact, as the kernels store it: tx, ty, tz, |T|, r* = T*/(mu N), flag
@@ -111,35 +112,6 @@ def walton_braun_energy(alpha, alpha_max, k1, k2):
     return 0.5 * k2 * (alpha - a0) * (alpha - a0)
 
 
-@intrinsic
-def _bits_of(typingctx, x):
-    """The IEEE-754 bit pattern of a float64, as int64."""
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], context.get_value_type(types.int64))
-    return types.int64(types.float64), codegen
-
-
-@intrinsic
-def _float_of(typingctx, i):
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], context.get_value_type(types.float64))
-    return types.float64(types.int64), codegen
-
-
-@intrinsic
-def fma(typingctx, a, b, c):
-    """a b + c with one rounding (IEEE-754 fusedMultiplyAdd, LLVM's llvm.fma): the same
-    bits on every CPU, one instruction where the CPU has FMA, libm's fma where it has not.
-    Written out where the laws use it, never left to the compiler's contraction, which
-    fuses only on CPUs that have FMA: a run's bits would then depend on the node it ran on."""
-    if not all(isinstance(t, types.Float) and t.bitwidth == 64 for t in (a, b, c)):
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-    return types.float64(types.float64, types.float64, types.float64), codegen
-
-
 @njit(cache=True, error_model="numpy", inline="always")
 def cube_root(x):
     """x^(1/3) for x >= 0, to within 1e-14 relative, without a branch (libm's cbrt
@@ -157,9 +129,9 @@ def cube_root(x):
     pass of a bed at rest ran 1.2x slower).  Above 1e-90 the arithmetic is unchanged."""
     normal = x >= 1e-90
     x = x if normal else 1.0
-    hi = _bits_of(x) >> 32
+    hi = bits_of(x) >> 32
     # hi // 3 as a multiply-shift (exact for 0 <= hi < 2^32), plus the bias of the exponent
-    y = _float_of((((hi * 0xAAAAAAAB) >> 33) + 0x2A9F7893) << 32)
+    y = float_of((((hi * 0xAAAAAAAB) >> 33) + 0x2A9F7893) << 32)
     y3 = y * y * y
     y = y * fma(2.0, x, y3) / fma(2.0, y3, x)
     y3 = y * y * y

@@ -17,13 +17,13 @@ import numpy as np
 from numba import njit
 
 from ..box import nearest_image, wrap_lateral
-from ..cells import cell_of_point
+from ..grid import cell_of_point
 from .laws import TH
 
 
 @njit(cache=True, error_model="numpy")
 def _grid(pos, lx, lz, rc):
-    """Cell geometry [nx, ny, nz, hx, hy, hz, y0, lx, lz] (the layout of simcore.cells)
+    """Cell geometry [nx, ny, nz, hx, hy, hz, y0, lx, lz] (the layout of simcore.grid)
     with cells >= rc.  The vertical span covers the spheres, but at most about
     4 N / (nx nz) + 4 layers: spheres above it fall into the top layer, which
     catches everything above (correct at any height, memory O(N))."""

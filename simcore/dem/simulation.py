@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from ..observables import ObservationParams, free_surface_height, slab_solid_volume, SPHERE_VOLUME
-from ..cells import cell_order
+from ..grid import cell_order
 from ..packings import random_placement, fcc_crystal, region_height
 from . import contact_list as C
 from . import kernels as K
@@ -197,7 +197,7 @@ class DEMSimulation:
         self._initial_forces(0.0)
 
     def renumber(self, order=None):
-        """Number the spheres cell by cell (simcore.cells.cell_order) at their present places,
+        """Number the spheres cell by cell (simcore.grid.cell_order) at their present places,
         or slot s <- slot order[s]: every per-sphere array is permuted, every listed pair
         with its history moves to the row of its lower new number
         (simcore.dem.neighbours.renumbered_lists), then the neighbour list is rebuilt.  The

@@ -1,0 +1,259 @@
+"""The cell grid: O(N) neighbour search over the periodic box with a floor.
+
+The grid has cells of at least `min_cell` in every direction, so every sphere
+within `min_cell` of a point lies in the 27 cells around it.  Laterally it
+tiles the periodic box exactly; vertically it spans [y0, y0 + ny*hy) and the
+bottom and top layers also take everything below and above them.  That keeps
+the search correct at any height (the top is open: a sphere may fly far above
+the bed) at the price of a slower search only for spheres outside the span.
+
+Storage is fixed-capacity per cell (`members[cell, slot]`), so the MC kernel
+can move one sphere between cells in O(1) without rebuilding.  A cell that
+overflows is reported, never silently truncated.
+
+`geom` is a float64 array [nx, ny, nz, hx, hy, hz, y0, lx, lz].
+"""
+import numpy as np
+from numba import njit
+
+
+def make_geometry(lx, lz, y_lo, y_hi, min_cell):
+    """Cell geometry covering [y_lo, y_hi] with cells no smaller than min_cell."""
+    if not (min_cell > 0):
+        raise ValueError(f"cell size must be positive, got {min_cell}")
+    nx = max(1, int(lx // min_cell))
+    nz = max(1, int(lz // min_cell))
+    span = max(y_hi - y_lo, min_cell)
+    ny = max(1, int(span // min_cell))
+    return np.array([nx, ny, nz, lx / nx, span / ny, lz / nz, y_lo, lx, lz], dtype=np.float64)
+
+
+@njit(cache=True)
+def n_cells(geom):
+    return int(geom[0]) * int(geom[1]) * int(geom[2])
+
+
+@njit(cache=True)
+def cell_coords(x, y, z, geom):
+    """Integer cell coordinates (ix, iy, iz) of a point; x, z must be wrapped."""
+    nx = int(geom[0])
+    ny = int(geom[1])
+    nz = int(geom[2])
+    ix = min(int(x / geom[3]), nx - 1)
+    iz = min(int(z / geom[5]), nz - 1)
+    t = (y - geom[6]) / geom[4]
+    if t < 0.0:
+        iy = 0
+    elif t >= ny:
+        iy = ny - 1
+    else:
+        iy = int(t)
+    return ix, iy, iz
+
+
+@njit(cache=True)
+def cell_of_point(x, y, z, geom):
+    ix, iy, iz = cell_coords(x, y, z, geom)
+    return (iy * int(geom[2]) + iz) * int(geom[0]) + ix
+
+
+@njit(cache=True)
+def cell_insert(i, c, count, members, slot, cell_of):
+    """Put particle i into cell c.  Returns False if the cell is full."""
+    k = count[c]
+    if k >= members.shape[1]:
+        return False
+    members[c, k] = i
+    slot[i] = k
+    cell_of[i] = c
+    count[c] = k + 1
+    return True
+
+
+@njit(cache=True)
+def cell_remove(i, count, members, slot, cell_of):
+    """Take particle i out of its cell (the last member fills its slot)."""
+    c = cell_of[i]
+    k = slot[i]
+    last = count[c] - 1
+    j = members[c, last]
+    members[c, k] = j
+    slot[j] = k
+    count[c] = last
+    cell_of[i] = -1
+
+
+@njit(cache=True)
+def empty_cells(geom, capacity, n):
+    """An empty grid with room for the bookkeeping of n particles:
+    (count, members, slot, cell_of)."""
+    nc = n_cells(geom)
+    count = np.zeros(nc, dtype=np.int32)
+    members = np.full((nc, capacity), -1, dtype=np.int32)
+    slot = np.full(n, -1, dtype=np.int32)
+    cell_of = np.full(n, -1, dtype=np.int32)
+    return count, members, slot, cell_of
+
+
+@njit(cache=True)
+def build_cells(pos, geom, capacity):
+    """Fill a fresh grid.  Returns (count, members, slot, cell_of, overflow_cell);
+    overflow_cell is -1 on success, else the first cell that ran out of slots."""
+    n = pos.shape[0]
+    count, members, slot, cell_of = empty_cells(geom, capacity, n)
+    for i in range(n):
+        c = cell_of_point(pos[i, 0], pos[i, 1], pos[i, 2], geom)
+        if not cell_insert(i, c, count, members, slot, cell_of):
+            return count, members, slot, cell_of, c
+    return count, members, slot, cell_of, -1
+
+
+def cells_for(pos, geom, capacity):
+    """build_cells that raises instead of returning an overflow code."""
+    count, members, slot, cell_of, bad = build_cells(pos, geom, capacity)
+    if bad >= 0:
+        raise RuntimeError(
+            f"cell {bad} holds more than {capacity} sphere centres: the packing is denser "
+            "than spheres of this diameter allow (overlapping input?)")
+    return count, members, slot, cell_of
+
+
+def cell_order(pos, lx, lz):
+    """The permutation that numbers spheres cell by cell (unit cells: layer, then row,
+    then column), so that spheres close in space are close in memory.
+
+    The DEM force loop reads the partners of each sphere from memory; with a
+    random numbering those reads scatter over all the particle arrays.  A poured
+    bed numbered this way before the pour runs 7 % faster (3456 spheres, friction),
+    because spheres fall nearly straight down and keep their order."""
+    x = np.floor(np.mod(pos[:, 0], lx))
+    z = np.floor(np.mod(pos[:, 2], lz))
+    return np.lexsort((x, z, np.floor(pos[:, 1])))
+
+
+@njit(cache=True, inline="always")
+def wrap_cell(j, n, length):
+    """A neighbour cell index j (at most one beyond either edge) wrapped into [0, n), and the
+    shift that moves a member of the wrapped cell to its image beside the original cell."""
+    if j < 0:
+        return j + n, -length
+    if j >= n:
+        return j - n, length
+    return j, 0.0
+
+
+@njit(cache=True)
+def unit_sphere_overlaps(i, x, y, z, pos, geom, count, members):
+    """True if a unit-diameter sphere centred at (x, y, z) (laterally wrapped) overlaps any
+    sphere of the grid other than i (i = -1: test against all).  Periodic images are
+    reached by shifting the neighbour cells, so this is exact for any box >= 1."""
+    nx = int(geom[0])
+    ny = int(geom[1])
+    nz = int(geom[2])
+    lx = geom[7]
+    lz = geom[8]
+    ix, iy, iz = cell_coords(x, y, z, geom)
+    for oy in range(-1, 2):
+        jy = iy + oy
+        if jy < 0 or jy >= ny:
+            continue
+        for oz in range(-1, 2):
+            jz, sz = wrap_cell(iz + oz, nz, lz)
+            for ox in range(-1, 2):
+                jx, sx = wrap_cell(ix + ox, nx, lx)
+                c = (jy * nz + jz) * nx + jx
+                for k in range(count[c]):
+                    j = members[c, k]
+                    if j == i:
+                        continue
+                    dx = pos[j, 0] + sx - x
+                    dy = pos[j, 1] - y
+                    dz = pos[j, 2] + sz - z
+                    if dx * dx + dy * dy + dz * dz < 1.0:
+                        return True
+    return False
+
+
+def find_pairs(pos, lx, lz, rc, capacity=32):
+    """All pairs i < j with centre distance <= rc (periodic in x and z), in O(N).
+
+    Returns int32 arrays (i, j).  Positions must be laterally wrapped."""
+    n = pos.shape[0]
+    empty = np.empty(0, dtype=np.int32)
+    if n < 2:
+        return empty, empty
+    geom = make_geometry(lx, lz, float(pos[:, 1].min()), float(pos[:, 1].max()) + rc, rc)
+    count, members, _, cell_of = cells_for(pos, geom, capacity)
+    nb_count, _, out_j, _, _, _ = neighbours_within(pos, geom, count, members, cell_of, rc, True)
+    return np.repeat(np.arange(n, dtype=np.int32), nb_count), out_j
+
+
+@njit(cache=True)
+def _neighbour_candidates(pos, geom, count, members, cell_of, rc, half, nb_count, out_j, out_sx, out_sz, out_d2,
+                          offsets, fill):
+    """Count (fill = False) or list (fill = True, at `offsets`) every periodic neighbour
+    within rc of each sphere: both ways round, or with `half` only those of higher index
+    (each pair once, i < j).  The one walk over the 27 cells around a sphere, for the
+    neighbour rows and for find_pairs."""
+    nx = int(geom[0])
+    ny = int(geom[1])
+    nz = int(geom[2])
+    lx = geom[7]
+    lz = geom[8]
+    rc2 = rc * rc
+    for i in range(pos.shape[0]):
+        xi = pos[i, 0]
+        yi = pos[i, 1]
+        zi = pos[i, 2]
+        c = cell_of[i]
+        ix = c % nx
+        iz = (c // nx) % nz
+        iy = c // (nx * nz)
+        k = 0
+        for oy in range(-1, 2):
+            jy = iy + oy
+            if jy < 0 or jy >= ny:
+                continue
+            for oz in range(-1, 2):
+                jz, sz = wrap_cell(iz + oz, nz, lz)
+                for ox in range(-1, 2):
+                    jx, sx = wrap_cell(ix + ox, nx, lx)
+                    cc = (jy * nz + jz) * nx + jx
+                    for m in range(count[cc]):
+                        j = members[cc, m]
+                        if j == i or (half and j < i):
+                            continue
+                        dx = pos[j, 0] + sx - xi
+                        dy = pos[j, 1] - yi
+                        dz = pos[j, 2] + sz - zi
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 <= rc2:
+                            if fill:
+                                e = offsets[i] + k
+                                out_j[e] = j
+                                out_sx[e] = sx
+                                out_sz[e] = sz
+                                out_d2[e] = d2
+                            k += 1
+        nb_count[i] = k
+
+
+def neighbours_within(pos, geom, count, members, cell_of, rc, half):
+    """(nb_count, offsets, j, sx, sz, d2): every sphere's neighbours within rc as one flat
+    list, sphere by sphere from offsets[i] (see _neighbour_candidates)."""
+    n = pos.shape[0]
+    nb_count = np.zeros(n, dtype=np.int64)
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    dummy_i = np.empty(0, dtype=np.int32)
+    dummy_f = np.empty(0)
+    _neighbour_candidates(pos, geom, count, members, cell_of, rc, half, nb_count, dummy_i, dummy_f, dummy_f,
+                          dummy_f, offsets, False)
+    np.cumsum(nb_count, out=offsets[1:])
+    total = offsets[n]
+    cand_j = np.empty(total, dtype=np.int32)
+    cand_sx = np.empty(total)
+    cand_sz = np.empty(total)
+    cand_d2 = np.empty(total)
+    _neighbour_candidates(pos, geom, count, members, cell_of, rc, half, nb_count, cand_j, cand_sx, cand_sz,
+                          cand_d2, offsets, True)
+    return nb_count, offsets, cand_j, cand_sx, cand_sz, cand_d2
