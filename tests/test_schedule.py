@@ -1,10 +1,10 @@
-"""simcore.schedule: the ilpmax machine scheduler is set for exactly one outermost
+"""simcore.compiler's machine schedule: the ilpmax machine scheduler is set for exactly one outermost
 compilation of a wrapped dispatcher and set back after it, also when it fails."""
 import numpy as np
 import pytest
 from numba import njit
 
-import simcore.schedule as schedule
+import simcore.compiler as schedule
 
 
 @pytest.fixture

@@ -13,15 +13,11 @@ from .params import (DEMParams, Drive, Integrator, Material, Pour, Record, DEMTi
                      highest_contact_frequency)
 from .simulation import DEMSimulation, DEMInstability, DEMNotSettled
 from . import contact_list, kernels, laws, neighbours
-from ..schedule import parallel_schedule
-from numba.core.dispatcher import Dispatcher
+from ..compiler import schedule_modules
 
-# every kernel of the model compiled with LLVM's ilpmax machine scheduler (simcore/schedule.py):
+# every kernel of the model compiled with LLVM's ilpmax machine scheduler (simcore/compiler.py):
 # Walton's law loop gains from it; the schedule changes no result
-for _module in (contact_list, kernels, laws, neighbours):
-    for _f in vars(_module).values():
-        if isinstance(_f, Dispatcher) and _f.py_func.__module__ == _module.__name__:
-            parallel_schedule(_f)
+schedule_modules(contact_list, kernels, laws, neighbours)
 
 __all__ = ["DEMParams", "Drive", "Integrator", "Material", "Pour", "Record", "DEMTimestepError",
            "choose_dt", "collision_time", "shortest_collision_time", "stable_dt_bound",
