@@ -11,37 +11,76 @@ Storage is fixed-capacity per cell (`members[cell, slot]`), so the MC kernel
 can move one sphere between cells in O(1) without rebuilding.  A cell that
 overflows is reported, never silently truncated.
 
-`geom` is a float64 array [nx, ny, nz, hx, hy, hz, y0, lx, lz].
+A grid is its geometry (`CellGeometry`) and its bookkeeping (`Cells`).
 """
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
 
+class CellGeometry(NamedTuple):
+    """The cells of a grid: nx nz columns of ny cells of hx x hy x hz, in the length unit of
+    the positions, from height y0, over a box of periods lx and lz."""
+    nx: int
+    ny: int
+    nz: int
+    hx: float
+    hy: float
+    hz: float
+    y0: float
+    lx: float
+    lz: float
+
+
+class Cells(NamedTuple):
+    """The members of each cell: count[c] of them in members[c, :count[c]] (int32); sphere i
+    is members[cell_of[i], slot[i]]."""
+    count: np.ndarray
+    members: np.ndarray
+    slot: np.ndarray
+    cell_of: np.ndarray
+
+
 def make_geometry(lx, lz, y_lo, y_hi, min_cell):
-    """Cell geometry covering [y_lo, y_hi] with cells no smaller than min_cell."""
+    """The cell geometry over [y_lo, y_hi] of the periodic box lx x lz.
+
+    Parameters
+    ----------
+    lx, lz : float
+        Periods of the box.
+    y_lo, y_hi : float
+        The heights the grid spans (outside it the bottom and top layers take everything).
+    min_cell : float
+        The smallest side a cell may have, in the unit of the other lengths.
+
+    Returns
+    -------
+    CellGeometry
+    """
     if not (min_cell > 0):
         raise ValueError(f"cell size must be positive, got {min_cell}")
     nx = max(1, int(lx // min_cell))
     nz = max(1, int(lz // min_cell))
     span = max(y_hi - y_lo, min_cell)
     ny = max(1, int(span // min_cell))
-    return np.array([nx, ny, nz, lx / nx, span / ny, lz / nz, y_lo, lx, lz], dtype=np.float64)
+    return CellGeometry(nx, ny, nz, lx / nx, span / ny, lz / nz, float(y_lo), float(lx), float(lz))
 
 
 @njit(cache=True)
 def n_cells(geom):
-    return int(geom[0]) * int(geom[1]) * int(geom[2])
+    return geom.nx * geom.ny * geom.nz
 
 
 @njit(cache=True)
 def cell_coords(x, y, z, geom):
     """Integer cell coordinates (ix, iy, iz) of a point; x, z must be wrapped."""
-    nx = int(geom[0])
-    ny = int(geom[1])
-    nz = int(geom[2])
-    ix = min(int(x / geom[3]), nx - 1)
-    iz = min(int(z / geom[5]), nz - 1)
-    t = (y - geom[6]) / geom[4]
+    nx = geom.nx
+    ny = geom.ny
+    nz = geom.nz
+    ix = min(int(x / geom.hx), nx - 1)
+    iz = min(int(z / geom.hz), nz - 1)
+    t = (y - geom.y0) / geom.hy
     if t < 0.0:
         iy = 0
     elif t >= ny:
@@ -54,7 +93,7 @@ def cell_coords(x, y, z, geom):
 @njit(cache=True)
 def cell_of_point(x, y, z, geom):
     ix, iy, iz = cell_coords(x, y, z, geom)
-    return (iy * int(geom[2]) + iz) * int(geom[0]) + ix
+    return (iy * geom.nz + iz) * geom.nx + ix
 
 
 @njit(cache=True)
@@ -109,13 +148,26 @@ def build_cells(pos, geom, capacity):
 
 
 def cells_for(pos, geom, capacity):
-    """build_cells that raises instead of returning an overflow code."""
+    """The grid's bookkeeping of the spheres `pos` (build_cells that raises on overflow).
+
+    Parameters
+    ----------
+    pos : (N, 3) float64 array
+        Centres, laterally wrapped.
+    geom : CellGeometry
+    capacity : int
+        Members a cell has room for.
+
+    Returns
+    -------
+    Cells
+    """
     count, members, slot, cell_of, bad = build_cells(pos, geom, capacity)
     if bad >= 0:
         raise RuntimeError(
             f"cell {bad} holds more than {capacity} sphere centres: the packing is denser "
             "than spheres of this diameter allow (overlapping input?)")
-    return count, members, slot, cell_of
+    return Cells(count, members, slot, cell_of)
 
 
 def cell_order(pos, lx, lz):
@@ -147,11 +199,11 @@ def unit_sphere_overlaps(i, x, y, z, pos, geom, count, members):
     """True if a unit-diameter sphere centred at (x, y, z) (laterally wrapped) overlaps any
     sphere of the grid other than i (i = -1: test against all).  Periodic images are
     reached by shifting the neighbour cells, so this is exact for any box >= 1."""
-    nx = int(geom[0])
-    ny = int(geom[1])
-    nz = int(geom[2])
-    lx = geom[7]
-    lz = geom[8]
+    nx = geom.nx
+    ny = geom.ny
+    nz = geom.nz
+    lx = geom.lx
+    lz = geom.lz
     ix, iy, iz = cell_coords(x, y, z, geom)
     for oy in range(-1, 2):
         jy = iy + oy
@@ -195,11 +247,11 @@ def _neighbour_candidates(pos, geom, count, members, cell_of, rc, half, nb_count
     within rc of each sphere: both ways round, or with `half` only those of higher index
     (each pair once, i < j).  The one walk over the 27 cells around a sphere, for the
     neighbour rows and for find_pairs."""
-    nx = int(geom[0])
-    ny = int(geom[1])
-    nz = int(geom[2])
-    lx = geom[7]
-    lz = geom[8]
+    nx = geom.nx
+    ny = geom.ny
+    nz = geom.nz
+    lx = geom.lx
+    lz = geom.lz
     rc2 = rc * rc
     for i in range(pos.shape[0]):
         xi = pos[i, 0]

@@ -23,7 +23,7 @@ import numpy as np
 
 from .box import wrap_lateral
 from .grid import make_geometry, cells_for, find_pairs
-from .mc_moves import mc_steps, mc_steps_rows, row_jumps, row_skin, ROW_MARGIN
+from .mc_moves import Adaptation, mc_steps, mc_steps_rows, row_jumps, row_skin, ROW_MARGIN
 from .rng import is_pcg64, pcg64_load, pcg64_store
 from .rows import build_neighbour_rows, neighbour_rows_fit
 from .packings import random_placement, fcc_crystal
@@ -68,6 +68,12 @@ class SettleParams:
             problems.append(f"monitor must be 'nu' or 'nu_and_height', got {self.monitor!r}")
         if problems:
             raise ValueError("; ".join(problems))
+
+    @property
+    def adaptation(self):
+        """The step-size rule's parameters, as the kernels take them."""
+        return Adaptation(int(self.adapt_interval), float(self.adapt_factor), float(self.adapt_acceptance),
+                          float(self.delta_min))
 
 
 @dataclass
@@ -115,6 +121,7 @@ def settle(pos, params: SettleParams, obs: ObservationParams, rng: np.random.Gen
     rows_ok = is_pcg64(rng) and neighbour_rows_fit(lx, lz, row_skin(ROW_DELTA_MAX))
     cells = rows = None
     window = np.zeros(2, dtype=np.int64)
+    adapt = params.adaptation
     delta = params.delta0
     previous = settle_monitor(pos, obs)
     previous_height = float(pos[:, 1].mean())
@@ -130,8 +137,7 @@ def settle(pos, params: SettleParams, obs: ObservationParams, rng: np.random.Gen
                     words = pcg64_load(rng)
                     jumps = row_jumps(words, ncol)
                 delta, acc, nbuild, nref, skin, rows = mc_steps_rows(
-                    pos, rows, words, jumps, ncol, todo, delta, params.beta, window, params.adapt_interval,
-                    params.adapt_factor, params.adapt_acceptance, params.delta_min, lx, lz, skin, ROW_MARGIN,
+                    pos, rows, words, jumps, ncol, todo, delta, params.beta, window, adapt, skin, ROW_MARGIN,
                     ROW_PREFETCH)
                 pcg64_store(rng, words)
                 res.rebuilds += nbuild
@@ -143,10 +149,7 @@ def settle(pos, params: SettleParams, obs: ObservationParams, rng: np.random.Gen
                     cells = cells_for(pos, geom, CELL_CAPACITY)
                 m = min(CHUNK, todo)
                 rnd = rng.random((m, ncol))
-                delta, acc, overflow = mc_steps(pos, geom, *cells, rnd, delta,
-                                                params.beta, window, params.adapt_interval,
-                                                params.adapt_factor, params.adapt_acceptance,
-                                                params.delta_min)
+                delta, acc, overflow = mc_steps(pos, geom, cells, rnd, delta, params.beta, window, adapt)
                 if overflow:
                     raise RuntimeError(f"cell capacity {CELL_CAPACITY} exceeded during the settle: "
                                        "the configuration has overlapping spheres")

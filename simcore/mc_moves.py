@@ -14,6 +14,7 @@ nothing itself and searches the 27 cells around the trial position
 and tests against the neighbour rows (simcore/rows.py).
 """
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -23,7 +24,7 @@ from .grid import cell_of_point, cell_insert, cell_remove, unit_sphere_overlaps
 from .intrinsics import prefetch_row, prefetch_item, store_entry
 from .rng import pcg64_jumps, pcg64_advance, pcg64_uniform
 from .rows import (build_neighbour_rows, rereference, fixed_point_band, to_fixed, ent_meta, meta_rev, meta_shift_x,
-                   meta_shift_z, reverse_meta, ROW_HEAD, ROW_SCALE, FIXED_LIMIT)
+                   meta_shift_z, reverse_meta, ROW_HEAD, META, FIXED_LIMIT)
 
 ROW_MARGIN = 0.2       # skin of the rows = ROW_MARGIN + 2 sqrt(3) delta at their build
 PREFETCH_AHEAD = 8     # trials: the row of trial t + PREFETCH_AHEAD is fetched during trial t,
@@ -58,8 +59,18 @@ def skin_outgrown(skin, margin, delta):
     return skin_for(margin, delta) < 0.75 * skin
 
 
+class Adaptation(NamedTuple):
+    """The step-size rule: at the end of every `interval` steps in which fewer than
+    `acceptance` of the moves were accepted, delta shrinks by `factor`, not below
+    `delta_min` (in d)."""
+    interval: int
+    factor: float
+    acceptance: float
+    delta_min: float
+
+
 @njit(cache=True, inline="always")
-def _adapt_step(delta, w_steps, w_accepted, adapt_interval, adapt_acceptance, adapt_factor, delta_min):
+def _adapt_step(delta, w_steps, w_accepted, adapt):
     """The step-size rule (SPEC), after one more step: (w_steps, w_accepted) are the steps
     before it and the moves accepted (this one included) of the current interval; at its
     end, delta shrinks by adapt_factor (not below delta_min) when fewer than
@@ -68,25 +79,25 @@ def _adapt_step(delta, w_steps, w_accepted, adapt_interval, adapt_acceptance, ad
     store per trial into the array, behind an accepted move's partner writes that miss
     the cache, held up the MC rows kernel (55 296 spheres: 1.12x the rate without it)."""
     w_steps += 1
-    if w_steps == adapt_interval:
-        if w_accepted < adapt_acceptance * adapt_interval:
-            delta = max(delta * adapt_factor, delta_min)
+    if w_steps == adapt.interval:
+        if w_accepted < adapt.acceptance * adapt.interval:
+            delta = max(delta * adapt.factor, adapt.delta_min)
         w_steps = 0
         w_accepted = 0
     return delta, w_steps, w_accepted
 
 
 @njit(cache=True)
-def mc_steps(pos, geom, count, members, slot, cell_of, rnd, delta, beta, window,
-             adapt_interval, adapt_factor, adapt_acceptance, delta_min):
+def mc_steps(pos, geom, cells, rnd, delta, beta, window, adapt):
     """Run one trial move per row of `rnd`.  Returns (delta, accepted, overflow).
 
     `window` = [steps, accepted] of the current adaptation window, carried
     across calls.  `overflow` is True if a cell ran out of slots (then the
     move that caused it is undone and the kernel stops)."""
+    count, members, slot, cell_of = cells
     n = pos.shape[0]
-    lx = geom[7]
-    lz = geom[8]
+    lx = geom.lx
+    lz = geom.lz
     finite_beta = beta < np.inf
     accepted = 0
     w_steps = window[0]
@@ -125,8 +136,7 @@ def mc_steps(pos, geom, count, members, slot, cell_of, rnd, delta, beta, window,
                         window[0] = w_steps
                         window[1] = w_acc
                         return delta, accepted, True
-        delta, w_steps, w_acc = _adapt_step(delta, w_steps, w_acc, adapt_interval, adapt_acceptance, adapt_factor,
-                                            delta_min)
+        delta, w_steps, w_acc = _adapt_step(delta, w_steps, w_acc, adapt)
     window[0] = w_steps
     window[1] = w_acc
     return delta, accepted, False
@@ -140,20 +150,21 @@ def _sphere_of_trial(s_hi, s_lo, jumps, k, ncol, n):
 
 
 @njit(cache=True)
-def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot, cell_of, state, jumps,
-                 ncol, steps, delta, beta, window, adapt_interval, adapt_factor, adapt_acceptance, delta_min,
-                 lx, lz, skin, margin, prefetch):
+def _rows_kernel(pos, rows, state, jumps, ncol, steps, delta, beta, window, adapt, skin, margin, prefetch):
     """Up to `steps` trial moves on the neighbour rows.  Returns (done, delta, accepted,
     rereferenced); done < steps means the rows must be built afresh before trial `done`:
     either that trial found no room to re-reference its sphere or would reach above the
     rows' fixed-point range (it is not consumed), or the step size adapted after trial
     done - 1 has outgrown the skin (skin_outgrown)."""
+    start, deg, hd, ent, nbr = rows.start, rows.deg, rows.hd, rows.ent, rows.nbr
+    lx = rows.grid.lx
+    lz = rows.grid.lz
     half_skin2 = 0.25 * skin * skin
     rereferenced = 0
     n = pos.shape[0]
     finite_beta = beta < np.inf
     # squared distances in units of 1 / scale^2, exact in int64: beyond the band they decide
-    scale = grid[ROW_SCALE]
+    scale = rows.scale
     band = fixed_point_band(scale)
     lo_fixed = np.int64(math.floor((1.0 - band) * scale * scale))
     hi_fixed = np.int64(math.ceil((1.0 + band) * scale * scale))
@@ -203,8 +214,7 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
             ey = yn - hd[h + 4]
             ez = zu - hd[h + 5]
             if ex * ex + ey * ey + ez * ez > half_skin2:
-                if not rereference(i, pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot,
-                                   cell_of, skin):
+                if not rereference(i, pos, rows, skin):
                     break
                 rereferenced += 1
             xn, wx = wrap_once(xu, lx)
@@ -226,7 +236,7 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
                             break
                         # too close to contact for the fixed-point copy: the float64 image
                         j = nbr[k]
-                        mk = meta[k, 3]
+                        mk = ent[k, META]
                         dx = pos[j, 0] + meta_shift_x(mk, lx) - xn
                         ddy = pos[j, 1] - yn
                         dz = pos[j, 2] + meta_shift_z(mk, lz) - zn
@@ -255,13 +265,13 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
                     hd[h + 5] += wz
                     for k in range(b + ROW_HEAD, e_end):
                         j = nbr[k]
-                        mk = meta[k, 3]
+                        mk = ent[k, META]
                         r = meta_rev(mk)
                         sx = meta_shift_x(mk, lx) + wx
                         sz = meta_shift_z(mk, lz) + wz
                         if abs(sx) > lx or abs(sz) > lz:
                             raise RuntimeError("MC neighbour rows: a pair's image moved two periods")
-                        meta[k, 3] = ent_meta(r, sx, sz)     # the partner's end: in the store below
+                        ent[k, META] = ent_meta(r, sx, sz)     # the partner's end: in the store below
                         ent[k, 0] = to_fixed(pos[j, 0] + sx, scale)
                         ent[k, 2] = to_fixed(pos[j, 2] + sz, scale)
                 pos[i, 0] = xn
@@ -272,13 +282,12 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
                 hd[h + 2] = zn
                 y_fixed = to_fixed(yn, scale)
                 for k in range(b + ROW_HEAD, e_end):
-                    mk = meta[k, 3]
+                    mk = ent[k, META]
                     # the partner's entry of this pair: this sphere's image in its frame, and its
                     # meta (rev = k, the shift codes negated; new ones only if i changed frame)
                     store_entry(ent, meta_rev(mk), to_fixed(xn - meta_shift_x(mk, lx), scale), y_fixed,
                                 to_fixed(zn - meta_shift_z(mk, lz), scale), np.int32(reverse_meta(mk, k)))
-        adapted, w_steps, w_acc = _adapt_step(delta, w_steps, w_acc, adapt_interval, adapt_acceptance, adapt_factor,
-                                              delta_min)
+        adapted, w_steps, w_acc = _adapt_step(delta, w_steps, w_acc, adapt)
         s_hi, s_lo = pcg64_advance(s_hi, s_lo, jumps, ncol)
         done += 1
         if adapted != delta:
@@ -292,9 +301,7 @@ def _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot
     return done, delta, accepted, rereferenced
 
 
-def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
-                  adapt_interval, adapt_factor, adapt_acceptance, delta_min, lx, lz, skin, margin,
-                  prefetch=True):
+def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window, adapt, skin, margin, prefetch=True):
     """`steps` trial moves with the rule, decisions and random numbers of `mc_steps`,
     the uniforms drawn from the PCG64 state `state` (advanced in place, `ncol` per trial),
     overlaps tested against the neighbour rows `rows` (from build_neighbour_rows, with
@@ -308,17 +315,15 @@ def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window,
     builds = 0
     rereferenced = 0
     left = steps
+    lx, lz = rows.grid.lx, rows.grid.lz
     prefetch = prefetch and jumps.shape[0] > ncol * 2 * PREFETCH_AHEAD + 1
     if skin_outgrown(skin, margin, delta):
         skin = skin_for(margin, delta)
         rows = build_neighbour_rows(pos, lx, lz, skin)
         builds += 1
     while True:
-        start, deg, hd, ent, meta, nbr, grid, count, members, slot, cell_of = rows
-        done, delta, acc, rr = _rows_kernel(pos, start, deg, hd, ent, meta, nbr, grid, count, members,
-                                            slot, cell_of, state, jumps, ncol, left, delta, beta, window,
-                                            adapt_interval, adapt_factor, adapt_acceptance, delta_min,
-                                            lx, lz, skin, margin, prefetch)
+        done, delta, acc, rr = _rows_kernel(pos, rows, state, jumps, ncol, left, delta, beta, window, adapt, skin,
+                                            margin, prefetch)
         accepted += acc
         rereferenced += rr
         left -= done

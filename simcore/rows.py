@@ -7,12 +7,11 @@ row was last made), then two spare.  Then come its `deg[i]` listed neighbours,
 up to a capacity start[i+1] - start[i].  A neighbour entry e holds the
 partner's periodic image in the frame of sphere i, image = position +
 (shx, 0, shz) with shifts 0 or +-L, as three int32 in fixed point
-(`ent[e, :3]` = rint(image 2^k), `to_fixed`), and one int32 (`meta[e, 3]`,
+(`ent[e, :3]` = rint(image 2^k), `to_fixed`), and one int32 (`ent[e, META]`,
 packed by `ent_meta`): the entry of the same pair seen from the other end
-(`rev`) and the codes of the two shifts.  `ent` and `meta` are one int32 view,
-named for what is read.  `nbr[e]` (its own array, read only off the hot path)
-names the partner.  The scale 2^k is fixed for the life of the rows and kept
-in their grid's geometry (`grid[ROW_SCALE]`).
+(`rev`) and the codes of the two shifts.  `nbr[e]` (its own array, read only off
+the hot path) names the partner.  The scale 2^k is fixed for the life of the
+rows (`Rows.scale`).
 
 A trial move of i reads its row and nothing else.  The rows hold copies: when a
 sphere moves, its image in each neighbour's row is rewritten through `rev`,
@@ -57,21 +56,34 @@ Rows are nearest first when built (a trial move that overlaps usually
 overlaps a touching neighbour); pairs added later go to the end.
 """
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from .box import image_shift, shift_code, code_shift
-from .grid import build_cells, cell_insert, cell_of_point, cell_remove, wrap_cell, neighbours_within
+from .grid import CellGeometry, Cells, build_cells, cell_insert, cell_of_point, cell_remove, wrap_cell, neighbours_within
 
 ROW_HEAD = 4      # 16-byte entries before the neighbours: position and reference, float64
 ROW_SLACK = 6     # free entries per row for pairs made by re-referencing
 REF_CELL_CAPACITY = 64
 REV_SHIFT = 4     # meta = rev << 4 | (x shift code) << 2 | (z shift code), codes 0, 1, 2 for -L, 0, +L
 MAX_ENTRIES = 1 << 27
-ROW_SCALE = 9        # grid[ROW_SCALE]: the rows' fixed-point scale 2^k (after the 9 of a cell geometry)
+META = 3          # the int32 of an entry that holds its meta word (after the image's x, y, z)
 FIXED_LIMIT = float(1 << 30)   # |coordinate| 2^k below this: differences of two fit an int32, squares an int64
 MIN_SCALE_BITS = 10  # 2^k >= 2^10, for which fixed_point_band holds: coordinates up to 2^20 d
+
+
+class Rows(NamedTuple):
+    """Neighbour rows (see the module's docstring) and the cell grid of their references."""
+    start: np.ndarray      # int32 (N + 1): the first entry of row i; its capacity ends at start[i + 1]
+    deg: np.ndarray        # int32 (N): neighbours listed in row i
+    hd: np.ndarray         # float64 view of the entries: position and reference of i from 2 start[i]
+    ent: np.ndarray        # int32 (entries, 4) view of the same memory: image (fixed point) and meta
+    nbr: np.ndarray        # int32 (entries): the partner an entry names
+    scale: float           # the fixed-point scale 2^k of the images
+    grid: CellGeometry     # the cell grid of the references
+    cells: Cells
 
 
 def neighbour_rows_fit(lx, lz, skin):
@@ -140,7 +152,7 @@ def meta_shift_z(m, lz):
 
 
 def _row_storage(e_total):
-    """hd (float64, 2 per entry) and ent = meta (int32, e_total x 4): views of one numpy
+    """hd (float64, 2 per entry) and ent (int32, e_total x 4): views of one numpy
     allocation of 16-byte entries starting on a cache line; and nbr (int32).  Why one
     numpy allocation: a trial reads a random row and an accepted move writes ~13 more, so
     on large beds nearly every access missed the TLB with 4 KiB pages.  numpy's allocator
@@ -155,7 +167,7 @@ def _row_storage(e_total):
     hd = raw.view(np.float64)
     ent = raw.view(np.int32).reshape(e_total, 4)
     nbr = np.empty(e_total, dtype=np.int32)
-    return hd, ent, ent, nbr
+    return hd, ent, nbr
 
 
 @njit(cache=True)
@@ -166,17 +178,17 @@ def _row_starts(nb_count, slack, start):
 
 
 @njit(cache=True, inline="always")
-def _set_entry(e, j, x, y, z, meta_e, ent, meta, nbr, scale):
+def _set_entry(e, j, x, y, z, meta_e, ent, nbr, scale):
     """Entry e: partner j at image (x, y, z) (float64, stored in fixed point at `scale`)."""
     ent[e, 0] = to_fixed(x, scale)
     ent[e, 1] = to_fixed(y, scale)
     ent[e, 2] = to_fixed(z, scale)
-    meta[e, 3] = meta_e
+    ent[e, META] = meta_e
     nbr[e] = j
 
 
 @njit(cache=True)
-def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, hd, ent, meta, nbr,
+def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, hd, ent, nbr,
                    scale):
     n = pos.shape[0]
     ent[:] = 0
@@ -212,21 +224,32 @@ def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, st
             sx = cand_sx[src]
             sz = cand_sz[src]
             _set_entry(b + ROW_HEAD + q, j, pos[j, 0] + sx, pos[j, 1], pos[j, 2] + sz, ent_meta(0, sx, sz),
-                       ent, meta, nbr, scale)
+                       ent, nbr, scale)
     for i in range(n):
         for e in range(start[i] + ROW_HEAD, start[i] + ROW_HEAD + deg[i]):
             j = nbr[e]
             for f in range(start[j] + ROW_HEAD, start[j] + ROW_HEAD + deg[j]):
                 if nbr[f] == i:
-                    meta[e, 3] |= f << REV_SHIFT
+                    ent[e, META] |= f << REV_SHIFT
                     break
 
 
 def build_neighbour_rows(pos, lx, lz, skin):
-    """Neighbour rows of the laterally wrapped unit spheres `pos`, list radius 1 + skin:
-    (start, deg, hd, ent, meta, nbr, grid, count, members, slot, cell_of), the last five
-    the cell grid of the references (`grid` its geometry, and the fixed-point scale of the
-    copies in grid[ROW_SCALE]).  The box must satisfy neighbour_rows_fit."""
+    """Neighbour rows of unit spheres, list radius 1 + skin.
+
+    Parameters
+    ----------
+    pos : (N, 3) float64 array
+        Centres in d, laterally wrapped.
+    lx, lz : float
+        Periods of the box in d; they must satisfy neighbour_rows_fit.
+    skin : float
+        The list radius less one sphere diameter, in d.
+
+    Returns
+    -------
+    Rows
+    """
     n = pos.shape[0]
     rc = 1.0 + skin
     y_lo = float(pos[:, 1].min())
@@ -235,27 +258,27 @@ def build_neighbour_rows(pos, lx, lz, skin):
     nz = max(1, int(lz // rc))
     span = max(y_hi + rc - y_lo, rc)
     ny = max(1, int(span // rc))
-    geom = np.array([nx, ny, nz, lx / nx, span / ny, lz / nz, y_lo, lx, lz, fixed_point_scale(lx, lz, y_hi)],
-                    dtype=np.float64)
+    geom = CellGeometry(nx, ny, nz, lx / nx, span / ny, lz / nz, y_lo, float(lx), float(lz))
+    scale = fixed_point_scale(lx, lz, y_hi)
     count, members, slot, cell_of, bad = build_cells(pos, geom, REF_CELL_CAPACITY)
     if bad >= 0:
         raise RuntimeError("neighbour rows: a cell holds more than 64 centres (overlapping spheres?)")
-    nb_count, offsets, cand_j, cand_sx, cand_sz, cand_d2 = neighbours_within(pos, geom, count, members, cell_of, rc, False)
+    nb_count, offsets, cand_j, cand_sx, cand_sz, cand_d2 = neighbours_within(pos, geom, count, members, cell_of, rc,
+                                                                             False)
     start = np.empty(n + 1, dtype=np.int32)
     deg = np.empty(n, dtype=np.int32)
     _row_starts(nb_count, ROW_SLACK, start)
-    hd, ent, meta, nbr = _row_storage(int(start[n]))
-    _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, hd, ent, meta, nbr,
-                   geom[ROW_SCALE])
-    return start, deg, hd, ent, meta, nbr, geom, count, members, slot, cell_of
+    hd, ent, nbr = _row_storage(int(start[n]))
+    _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, hd, ent, nbr, scale)
+    return Rows(start, deg, hd, ent, nbr, scale, geom, Cells(count, members, slot, cell_of))
 
 
 @njit(cache=True)
 def _ref_cell(i, hd, start, geom):
     """Grid cell of sphere i's reference (kept in i's frame, so wrapped here)."""
     r = 2 * start[i] + 3
-    lx = geom[7]
-    lz = geom[8]
+    lx = geom.lx
+    lz = geom.lz
     x = hd[r] % lx
     z = hd[r + 2] % lz
     if x >= lx:
@@ -266,30 +289,49 @@ def _ref_cell(i, hd, start, geom):
 
 
 @njit(cache=True, inline="always")
-def _point_rev(e, ent_at, meta):
+def _point_rev(e, ent_at, ent):
     """The back reference of the entry that entry e names is now ent_at."""
-    p = meta_rev(meta[e, 3])
-    meta[p, 3] = (meta[p, 3] & ((1 << REV_SHIFT) - 1)) | (ent_at << REV_SHIFT)
+    p = meta_rev(ent[e, META])
+    ent[p, META] = (ent[p, META] & ((1 << REV_SHIFT) - 1)) | (ent_at << REV_SHIFT)
 
 
 @njit(cache=True)
-def rereference(i, pos, start, deg, hd, ent, meta, nbr, grid, count, members, slot, cell_of, skin):
+def rereference(i, pos, rows, skin):
     """Make sphere i's current position its reference and list again every sphere whose
-    reference lies within 1 + skin of it (see the invariant above).  Returns False if a
-    row or a grid cell ran out of room (then the rows must be built afresh)."""
+    reference lies within 1 + skin of it (see the invariant above).
+
+    Parameters
+    ----------
+    i : int
+        The sphere.
+    pos : (N, 3) float64 array
+        Centres in d, laterally wrapped.
+    rows : Rows
+        Updated in place.
+    skin : float
+        The rows' skin, in d.
+
+    Returns
+    -------
+    bool
+        False if a row or a grid cell ran out of room (then the rows must be built afresh).
+    """
+    start, deg, hd, ent, nbr = rows.start, rows.deg, rows.hd, rows.ent, rows.nbr
+    grid = rows.grid
+    count, members, slot, cell_of = rows.cells
     b = start[i]
     h = 2 * b
     # its pairs leave the partners' rows (the partner's last entry fills the hole)
     for k in range(b + ROW_HEAD, b + ROW_HEAD + deg[i]):
         j = nbr[k]
-        r = meta_rev(meta[k, 3])
+        r = meta_rev(ent[k, META])
         last = start[j] + ROW_HEAD + deg[j] - 1
         if r != last:
             for a in range(3):
                 ent[r, a] = ent[last, a]
-            meta[r, 3] = meta[last, 3]
+            ent[r, META] = ent[last, META]
             nbr[r] = nbr[last]
-            _point_rev(r, r, meta)
+            _point_rev(r, r, ent)
         deg[j] -= 1
     deg[i] = 0
     for a in range(3):
@@ -299,12 +341,12 @@ def rereference(i, pos, start, deg, hd, ent, meta, nbr, grid, count, members, sl
         cell_remove(i, count, members, slot, cell_of)
         if not cell_insert(i, c, count, members, slot, cell_of):
             return False
-    nx = int(grid[0])
-    ny = int(grid[1])
-    nz = int(grid[2])
-    lx = grid[7]
-    lz = grid[8]
-    scale = grid[ROW_SCALE]
+    nx = grid.nx
+    ny = grid.ny
+    nz = grid.nz
+    lx = grid.lx
+    lz = grid.lz
+    scale = rows.scale
     rc2 = (1.0 + skin) * (1.0 + skin)
     ix = c % nx
     iz = (c // nx) % nz
@@ -340,10 +382,10 @@ def rereference(i, pos, start, deg, hd, ent, meta, nbr, grid, count, members, sl
                     # the image of j nearest to i, from the current (wrapped) positions
                     sx = image_shift(pos[j, 0] - pos[i, 0], lx)
                     sz = image_shift(pos[j, 2] - pos[i, 2], lz)
-                    _set_entry(p, j, pos[j, 0] + sx, pos[j, 1], pos[j, 2] + sz, ent_meta(q, sx, sz), ent, meta, nbr,
+                    _set_entry(p, j, pos[j, 0] + sx, pos[j, 1], pos[j, 2] + sz, ent_meta(q, sx, sz), ent, nbr,
                                scale)
-                    _set_entry(q, i, pos[i, 0] - sx, pos[i, 1], pos[i, 2] - sz, ent_meta(p, -sx, -sz), ent, meta,
-                               nbr, scale)
+                    _set_entry(q, i, pos[i, 0] - sx, pos[i, 1], pos[i, 2] - sz, ent_meta(p, -sx, -sz), ent, nbr,
+                               scale)
                     deg[i] += 1
                     deg[j] += 1
     # nearest first in its own row
@@ -351,7 +393,7 @@ def rereference(i, pos, start, deg, hd, ent, meta, nbr, grid, count, members, sl
     for q in range(e0 + 1, e0 + deg[i]):
         p = q
         while p > e0 and _d2(hd, ent, h, p - 1, scale) > _d2(hd, ent, h, p, scale):
-            _swap_entries(p - 1, p, ent, meta, nbr)
+            _swap_entries(p - 1, p, ent, nbr)
             p -= 1
     return True
 
@@ -365,17 +407,17 @@ def _d2(hd, ent, h, e, scale):
 
 
 @njit(cache=True)
-def _swap_entries(e, f, ent, meta, nbr):
+def _swap_entries(e, f, ent, nbr):
     """Swap two entries of one row, keeping the partners' back references."""
     for a in range(3):
         t = ent[e, a]
         ent[e, a] = ent[f, a]
         ent[f, a] = t
-    t_m = meta[e, 3]
-    meta[e, 3] = meta[f, 3]
-    meta[f, 3] = t_m
+    t_m = ent[e, META]
+    ent[e, META] = ent[f, META]
+    ent[f, META] = t_m
     t_n = nbr[e]
     nbr[e] = nbr[f]
     nbr[f] = t_n
-    _point_rev(e, e, meta)
-    _point_rev(f, f, meta)
+    _point_rev(e, e, ent)
+    _point_rev(f, f, ent)

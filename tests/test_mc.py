@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from simcore.grid import make_geometry, cells_for
+from simcore.mc_moves import Adaptation
 from simcore.mc import (SettleParams, mc_steps, settle, settle_monitor, tap_lift, tap_dilation,
                         dilation_matching_lift, overlap_report, CELL_CAPACITY)
 from simcore.observables import ObservationParams
@@ -28,7 +29,7 @@ def settled_bed():
 
 def _kernel_state(pos, lx=6.0, lz=6.0):
     geom = make_geometry(lx, lz, 0.0, float(pos[:, 1].max()) + 1.0, 1.0)
-    return (geom, *cells_for(pos, geom, CELL_CAPACITY))
+    return geom, cells_for(pos, geom, CELL_CAPACITY)
 
 
 def test_poured_bed_has_no_overlap_and_a_loose_random_packing(settled_bed):
@@ -52,14 +53,13 @@ def test_taps_never_leave_an_overlap_or_a_sphere_below_the_floor(settled_bed):
 def test_at_infinite_beta_no_accepted_move_raises_a_sphere(settled_bed):
     pos = settled_bed[0].copy()
     tap_lift(pos, 0.3)                      # leave room so that many moves are accepted
-    geom, count, members, slot, cell_of = _kernel_state(pos)
+    geom, cells = _kernel_state(pos)
     rng = stage_rng(1, 1)
     window = np.zeros(2, dtype=np.int64)
     moved = 0
     for _ in range(20_000):
         before = pos.copy()
-        mc_steps(pos, geom, count, members, slot, cell_of, rng.random((1, 4)), 0.1, math.inf, window,
-                 10_000, 0.995, 0.5, 1e-3)
+        mc_steps(pos, geom, cells, rng.random((1, 4)), 0.1, math.inf, window, Adaptation(10_000, 0.995, 0.5, 1e-3))
         dy = pos[:, 1] - before[:, 1]
         assert np.all(dy <= 0.0)
         moved += np.any(dy != 0)
@@ -69,7 +69,7 @@ def test_at_infinite_beta_no_accepted_move_raises_a_sphere(settled_bed):
 def test_uphill_acceptance_at_finite_beta_is_exp_minus_beta_dE():
     beta, delta = 3.0, 0.5
     pos = np.array([[3.0, 50.0, 3.0]])     # alone, far from the floor: only the energy decides
-    geom, count, members, slot, cell_of = _kernel_state(pos)
+    geom, cells = _kernel_state(pos)
     rng = stage_rng(2, 1)
     window = np.zeros(2, dtype=np.int64)
     expected, accepted, uphill = [], 0, 0
@@ -77,7 +77,7 @@ def test_uphill_acceptance_at_finite_beta_is_exp_minus_beta_dE():
         rnd = rng.random((1, 5))
         dy = delta * (1 - 2 * rnd[0, 2])
         pos[0, 1] = y0 = 50.0
-        mc_steps(pos, geom, count, members, slot, cell_of, rnd, delta, beta, window, 10**9, 1.0, 0.5, 1e-3)
+        mc_steps(pos, geom, cells, rnd, delta, beta, window, Adaptation(10**9, 1.0, 0.5, 1e-3))
         if dy > 0:
             uphill += 1
             expected.append(math.exp(-beta * dy))

@@ -9,9 +9,10 @@ from hypothesis import given, settings, strategies as st
 
 from simcore import mc
 from simcore.grid import find_pairs
-from simcore.rows import (build_neighbour_rows, ROW_HEAD, REV_SHIFT, ROW_SCALE, FIXED_LIMIT, ent_meta, reverse_meta,
+from simcore.rows import (build_neighbour_rows, ROW_HEAD, REV_SHIFT, META, FIXED_LIMIT, ent_meta, reverse_meta,
                           meta_rev, meta_shift_x, meta_shift_z, fixed_point_scale)
 from simcore.mc import SettleParams, settle, tap_lift, tap_dilation, mc_steps_rows, row_skin
+from simcore.mc_moves import Adaptation
 from simcore.observables import ObservationParams
 from simcore.packings import random_placement
 from simcore.rng import stage_rng, pcg64_load, pcg64_store, pcg64_jumps, pcg64_fill
@@ -66,11 +67,11 @@ def _row_pairs(start, deg, nbr):
 def _row_view(rows, lx=6.0, lz=6.0):
     """The rows as arrays: positions and references per sphere (float64); per entry the
     image (its fixed-point copy), the shifts (decoded) and the back reference."""
-    start, deg, hd, ent, meta, nbr = rows[:6]
+    start, deg, hd, ent = rows.start, rows.deg, rows.hd, rows.ent
     n = start.size - 1
     own = np.array([hd[2 * start[a]:2 * start[a] + 3] for a in range(n)])
     ref = np.array([hd[2 * start[a] + 3:2 * start[a] + 6] for a in range(n)])
-    m = meta[:, 3].astype(np.int64)
+    m = ent[:, META].astype(np.int64)
     shx = (((m >> 2) & 3) - 1) * lx
     shz = ((m & 3) - 1) * lz
     return own, ref, ent[:, :3], shx, shz, m >> REV_SHIFT
@@ -80,7 +81,7 @@ def _check_rows(pos, rows, skin, lx=6.0, lz=6.0):
     """The invariant of the rows: listed both ways with consistent images and back
     references, every pair whose references are within 1 + skin listed, every sphere
     within skin/2 of its reference."""
-    start, deg, nbr, scale = rows[0], rows[1], rows[5], rows[6][ROW_SCALE]
+    start, deg, nbr, scale = rows.start, rows.deg, rows.nbr, rows.scale
     own, ref, img, shx, shz, rev = _row_view(rows, lx, lz)
     n = pos.shape[0]
     assert math.frexp(scale)[0] == 0.5                    # a power of two
@@ -111,7 +112,7 @@ def test_fresh_rows_hold_exactly_the_pairs_within_the_list_radius_nearest_first(
     listed = _check_rows(bed, rows, skin)
     i, j = find_pairs(bed, 6.0, 6.0, 1.0 + skin)
     assert listed == set(zip(i.tolist(), j.tolist())) | set(zip(j.tolist(), i.tolist()))
-    start, deg, nbr = rows[0], rows[1], rows[5]
+    start, deg, nbr = rows.start, rows.deg, rows.nbr
     _, _, _, shx, shz, _ = _row_view(rows)
     for a in range(bed.shape[0]):
         e = np.arange(start[a] + ROW_HEAD, start[a] + ROW_HEAD + deg[a])
@@ -135,7 +136,7 @@ def test_rows_keep_their_invariant_while_spheres_are_re_referenced(bed):
     rereferenced = 0
     for _ in range(5):
         delta, acc, builds, nref, skin, rows = mc_steps_rows(pos, rows, words, jumps, 4, 200_000, delta, math.inf,
-                                                             window, 10**9, 1.0, 0.5, 1e-3, 6.0, 6.0, skin,
+                                                             window, Adaptation(10**9, 1.0, 0.5, 1e-3), skin,
                                                              mc.ROW_MARGIN)
         rereferenced += nref
         _check_rows(pos, rows, skin)
@@ -155,7 +156,7 @@ def test_rows_are_rebuilt_as_soon_as_the_step_size_has_outgrown_their_skin(bed):
     jumps = mc.row_jumps(words, 4)
     window = np.zeros(2, dtype=np.int64)
     delta, acc, builds, nref, skin, rows = mc_steps_rows(pos, rows, words, jumps, 4, 600_000, delta, math.inf,
-                                                         window, 1000, 0.99, 0.5, 1e-3, 6.0, 6.0, skin,
+                                                         window, Adaptation(1000, 0.99, 0.5, 1e-3), skin,
                                                          mc.ROW_MARGIN)
     assert delta < 0.05 and builds >= 2
     assert not (mc.ROW_MARGIN + 2 * math.sqrt(3) * delta < 0.75 * skin)
@@ -195,7 +196,7 @@ def test_every_row_decision_is_the_brute_force_overlap_decision(bed, delta):
         z = (pos[i, 2] + delta * (1 - 2 * u[3])) % 6.0
         before = pos[i].copy()
         _, _, builds, nref, skin, rows = mc_steps_rows(pos, rows, words, jumps, 4, 1, delta, math.inf, window,
-                                                       10**9, 1.0, 0.5, 1e-3, 6.0, 6.0, skin, mc.ROW_MARGIN)
+                                                       Adaptation(10**9, 1.0, 0.5, 1e-3), skin, mc.ROW_MARGIN)
         rebuilds += builds
         rereferenced += nref
         moved = not np.array_equal(pos[i], before)
@@ -229,7 +230,7 @@ def _run_first_trial(pos, seed, delta, length):
     rows = build_neighbour_rows(pos, length, length, skin)
     words = pcg64_load(stage_rng(seed, 1))
     mc_steps_rows(pos, rows, words, mc.row_jumps(words, 4), 4, 1, delta, math.inf, np.zeros(2, dtype=np.int64),
-                  10**9, 1.0, 0.5, 1e-3, length, length, skin, mc.ROW_MARGIN)
+                  Adaptation(10**9, 1.0, 0.5, 1e-3), skin, mc.ROW_MARGIN)
     return rows
 
 
@@ -248,7 +249,7 @@ def test_a_trial_too_close_to_contact_for_the_fixed_point_copy_is_decided_in_flo
     overlap = _brute_force_overlaps(pos, i, *trial, 6.0, 6.0)
     assert overlap == (side < 0)
     before = pos[i].copy()
-    scale = _run_first_trial(pos, seed, delta, 6.0)[6][ROW_SCALE]
+    scale = _run_first_trial(pos, seed, delta, 6.0).scale
     assert np.rint(near[0] * scale) == np.rint(near[1] * scale)     # the copy cannot tell them apart
     assert np.array_equal(pos[i], trial) == (not overlap)
     assert np.array_equal(pos[i], before) == overlap
@@ -291,7 +292,7 @@ def test_rounding_errors_that_add_up_in_all_three_coordinates_stay_inside_the_ba
     seed, i, step = _first_trial(40, delta)
     pos = np.zeros((2, 3))
     pos[1 - i] = [0.5, 0.5, 0.5]                     # placeholders, far enough for the scale
-    scale = build_neighbour_rows(pos, length, length, row_skin(delta))[6][ROW_SCALE]
+    scale = build_neighbour_rows(pos, length, length, row_skin(delta)).scale
     trial = (np.floor(np.array([2.0, 1.0, 2.0]) * scale) + 0.501) / scale    # rounds up by 0.499
     pos[i] = trial - step
     trial = pos[i] + step                             # as the kernel forms it
@@ -302,7 +303,7 @@ def test_rounding_errors_that_add_up_in_all_three_coordinates_stay_inside_the_ba
     assert np.all(low < -0.49) and np.all(high > 0.49)          # the errors add up
     copy_d2 = float(((np.rint(pos[1 - i] * scale) - np.rint(trial * scale)) ** 2).sum()) / scale ** 2
     assert copy_d2 < 1.0 - 0.5 / scale < 1.0 <= ((pos[1 - i] - trial) ** 2).sum()
-    assert _run_first_trial(pos, seed, delta, length)[6][ROW_SCALE] == scale
+    assert _run_first_trial(pos, seed, delta, length).scale == scale
     assert np.array_equal(pos[i], trial)             # no overlap: the move is made
 
 
@@ -390,15 +391,15 @@ def test_a_sphere_climbing_out_of_the_fixed_point_range_gets_rows_of_a_coarser_s
     delta = 0.1
     skin = row_skin(delta)
     rows = build_neighbour_rows(pos, 6.0, 6.0, skin)
-    first_ceiling = FIXED_LIMIT / rows[6][ROW_SCALE]
+    first_ceiling = FIXED_LIMIT / rows.scale
     words = pcg64_load(stage_rng(21, 1))
     jumps = mc.row_jumps(words, 5)
     window = np.zeros(2, dtype=np.int64)
     builds = 0
     for _ in range(20):
         delta, acc, nb, _, skin, rows = mc_steps_rows(pos, rows, words, jumps, 5, 100_000, delta, 1e-6, window,
-                                                      10**9, 1.0, 0.5, 1e-3, 6.0, 6.0, skin, mc.ROW_MARGIN)
+                                                      Adaptation(10**9, 1.0, 0.5, 1e-3), skin, mc.ROW_MARGIN)
         builds += nb
         _check_rows(pos, rows, skin)
     assert pos[:, 1].max() > first_ceiling and builds >= 1
-    assert FIXED_LIMIT / rows[6][ROW_SCALE] > pos[:, 1].max()
+    assert FIXED_LIMIT / rows.scale > pos[:, 1].max()

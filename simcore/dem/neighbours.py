@@ -17,15 +17,14 @@ import numpy as np
 from numba import njit
 
 from ..box import nearest_image, wrap_lateral
-from ..grid import cell_of_point
+from ..grid import CellGeometry, cell_of_point
 from .laws import TH
 
 
 @njit(cache=True, error_model="numpy")
 def _grid(pos, lx, lz, rc):
-    """Cell geometry [nx, ny, nz, hx, hy, hz, y0, lx, lz] (the layout of simcore.grid)
-    with cells >= rc.  The vertical span covers the spheres, but at most about
-    4 N / (nx nz) + 4 layers: spheres above it fall into the top layer, which
+    """The CellGeometry (simcore.grid) with cells >= rc.  The vertical span covers the
+    spheres, but at most about 4 N / (nx nz) + 4 layers: spheres above it fall into the top layer, which
     catches everything above (correct at any height, memory O(N))."""
     n = pos.shape[0]
     ylo = np.inf
@@ -45,17 +44,7 @@ def _grid(pos, lx, lz, rc):
         hy = rc
     else:
         hy = max(yhi - ylo, rc) / ny
-    geom = np.empty(9)
-    geom[0] = nx
-    geom[1] = ny
-    geom[2] = nz
-    geom[3] = lx / nx
-    geom[4] = hy
-    geom[5] = lz / nz
-    geom[6] = ylo
-    geom[7] = lx
-    geom[8] = lz
-    return geom
+    return CellGeometry(nx, ny, nz, lx / nx, hy, lz / nz, ylo, lx, lz)
 
 
 @njit(cache=True, error_model="numpy")
@@ -80,9 +69,9 @@ def neighbour_lists(pos, lx, lz, rc, cap):
     Returns (nb, nbn, overflow): overflow = -1, or a particle whose row is full."""
     n = pos.shape[0]
     geom = _grid(pos, lx, lz, rc)
-    nx = int(geom[0])
-    ny = int(geom[1])
-    nz = int(geom[2])
+    nx = geom.nx
+    ny = geom.ny
+    nz = geom.nz
     ncell = nx * ny * nz
     cell = np.empty(n, dtype=np.int32)
     start = np.zeros(ncell + 1, dtype=np.int32)
