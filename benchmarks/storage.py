@@ -61,7 +61,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--taps", type=int, default=100_000)
     ap.add_argument("--save-every", type=int, default=100,
-                    help="taps per save (a 300 s save interval at ~1.6 s per reference tap is ~190)")
+                    help="taps per save (what a run's checkpoint interval holds)")
     ap.add_argument("--resume-up-to", type=int, default=10_000, help="time the resume (read all parts) up to here")
     args = ap.parse_args()
     scene = load(ROOT / "config" / "scenes" / "mc_reference.yaml")

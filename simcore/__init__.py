@@ -2,10 +2,11 @@
 
 No files, no configs, no xarray: a realization is a pure function of its
 parameters and its seed.  Shared pieces (box, random streams, cell grid,
-packings, observables) serve both models; `mc` and `dem` hold the
-model-specific kernels.
+packings, observables, the LLVM intrinsics) serve both models; `mc` (with
+`mc_moves` and the neighbour `rows`) and `dem` hold the model-specific kernels.
+`compiler` sets how all of them are compiled and cached.
 
-`Simulation` is the interface a model offers the runner (analysis.run.runner);
+`Simulation` is the interface a model offers the runner (analysis.run.realization);
 `mc.MCSimulation` and `dem.DEMSimulation` follow it.  A model that records nu
 against time within a tap also follows `RecordsTimeSeries`.
 """

@@ -69,12 +69,25 @@ def make_geometry(lx, lz, y_lo, y_hi, min_cell):
 
 @njit(cache=True)
 def n_cells(geom):
+    """The number of cells of the geometry `geom` (a CellGeometry)."""
     return geom.nx * geom.ny * geom.nz
 
 
 @njit(cache=True)
 def cell_coords(x, y, z, geom):
-    """Integer cell coordinates (ix, iy, iz) of a point; x, z must be wrapped."""
+    """Integer cell coordinates of a point.
+
+    Parameters
+    ----------
+    x, y, z : float
+        The point, x in [0, lx) and z in [0, lz) (laterally wrapped); y at any height.
+    geom : CellGeometry
+
+    Returns
+    -------
+    (ix, iy, iz) : int
+        iy clamped to the grid's layers (the bottom and top layers take everything beyond).
+    """
     nx = geom.nx
     ny = geom.ny
     nz = geom.nz
@@ -92,13 +105,27 @@ def cell_coords(x, y, z, geom):
 
 @njit(cache=True)
 def cell_of_point(x, y, z, geom):
+    """The index of the cell that holds the point (x, y, z), laterally wrapped (see cell_coords)."""
     ix, iy, iz = cell_coords(x, y, z, geom)
     return (iy * geom.nz + iz) * geom.nx + ix
 
 
 @njit(cache=True)
 def cell_insert(i, c, count, members, slot, cell_of):
-    """Put particle i into cell c.  Returns False if the cell is full."""
+    """Put particle i into cell c.
+
+    Parameters
+    ----------
+    i, c : int
+        The particle and the cell.
+    count, members, slot, cell_of : int32 arrays
+        The grid's bookkeeping (Cells), updated in place.
+
+    Returns
+    -------
+    bool
+        False if the cell is full (then nothing changed).
+    """
     k = count[c]
     if k >= members.shape[1]:
         return False
@@ -111,7 +138,8 @@ def cell_insert(i, c, count, members, slot, cell_of):
 
 @njit(cache=True)
 def cell_remove(i, count, members, slot, cell_of):
-    """Take particle i out of its cell (the last member fills its slot)."""
+    """Take particle i out of its cell (the cell's last member fills its slot); the
+    arrays are those of cell_insert, updated in place."""
     c = cell_of[i]
     k = slot[i]
     last = count[c] - 1
@@ -124,8 +152,21 @@ def cell_remove(i, count, members, slot, cell_of):
 
 @njit(cache=True)
 def empty_cells(geom, capacity, n):
-    """An empty grid with room for the bookkeeping of n particles:
-    (count, members, slot, cell_of)."""
+    """An empty grid.
+
+    Parameters
+    ----------
+    geom : CellGeometry
+    capacity : int
+        Members a cell has room for.
+    n : int
+        Particles the bookkeeping has room for.
+
+    Returns
+    -------
+    (count, members, slot, cell_of) : int32 arrays
+        The fields of Cells.
+    """
     nc = n_cells(geom)
     count = np.zeros(nc, dtype=np.int32)
     members = np.full((nc, capacity), -1, dtype=np.int32)
@@ -136,8 +177,14 @@ def empty_cells(geom, capacity, n):
 
 @njit(cache=True)
 def build_cells(pos, geom, capacity):
-    """Fill a fresh grid.  Returns (count, members, slot, cell_of, overflow_cell);
-    overflow_cell is -1 on success, else the first cell that ran out of slots."""
+    """Fill a fresh grid with the particles `pos` ((N, 3) float64, laterally wrapped).
+
+    Returns
+    -------
+    (count, members, slot, cell_of, overflow_cell)
+        The fields of Cells, and -1 on success, else the first cell that ran out of its
+        `capacity` slots.
+    """
     n = pos.shape[0]
     count, members, slot, cell_of = empty_cells(geom, capacity, n)
     for i in range(n):
@@ -174,10 +221,23 @@ def cell_order(pos, lx, lz):
     """The permutation that numbers spheres cell by cell (unit cells: layer, then row,
     then column), so that spheres close in space are close in memory.
 
+    Parameters
+    ----------
+    pos : (N, 3) float array
+        Centres in units of d.
+    lx, lz : float
+        Periods of the box, in d.
+
+    Returns
+    -------
+    (N,) int array
+        pos[order] is numbered cell by cell.
+
     The DEM force loop reads the partners of each sphere from memory; with a
-    random numbering those reads scatter over all the particle arrays.  A poured
-    bed numbered this way before the pour runs 7 % faster (3456 spheres, friction),
-    because spheres fall nearly straight down and keep their order."""
+    random numbering those reads scatter over all the particle arrays.  Numbering a
+    bed this way before its pour keeps them near for the whole pour, because spheres
+    fall nearly straight down and keep their order.
+    """
     x = np.floor(np.mod(pos[:, 0], lx))
     z = np.floor(np.mod(pos[:, 2], lz))
     return np.lexsort((x, z, np.floor(pos[:, 1])))
@@ -196,9 +256,26 @@ def wrap_cell(j, n, length):
 
 @njit(cache=True)
 def unit_sphere_overlaps(i, x, y, z, pos, geom, count, members):
-    """True if a unit-diameter sphere centred at (x, y, z) (laterally wrapped) overlaps any
-    sphere of the grid other than i (i = -1: test against all).  Periodic images are
-    reached by shifting the neighbour cells, so this is exact for any box >= 1."""
+    """Whether a unit-diameter sphere at (x, y, z) overlaps a sphere of the grid.
+
+    Parameters
+    ----------
+    i : int
+        A sphere not to test against (itself), or -1 to test against all.
+    x, y, z : float
+        The centre, in d, laterally wrapped.
+    pos : (N, 3) float64 array
+        The grid's spheres, in d.
+    geom : CellGeometry
+    count, members : int32 arrays
+        The grid's Cells fields.
+
+    Returns
+    -------
+    bool
+        True if some centre is closer than 1 d.  Periodic images are reached by shifting
+        the neighbour cells, so this is exact for any box >= 1 d.
+    """
     nx = geom.nx
     ny = geom.ny
     nz = geom.nz
@@ -229,7 +306,22 @@ def unit_sphere_overlaps(i, x, y, z, pos, geom, count, members):
 def find_pairs(pos, lx, lz, rc, capacity=32):
     """All pairs i < j with centre distance <= rc (periodic in x and z), in O(N).
 
-    Returns int32 arrays (i, j).  Positions must be laterally wrapped."""
+    Parameters
+    ----------
+    pos : (N, 3) float64 array
+        Centres, laterally wrapped, in any length unit.
+    lx, lz : float
+        Periods of the box, same unit.
+    rc : float
+        The cutoff, same unit.
+    capacity : int
+        Members a cell of side >= rc has room for.
+
+    Returns
+    -------
+    (i, j) : int32 arrays
+        The pairs, i < j.
+    """
     n = pos.shape[0]
     empty = np.empty(0, dtype=np.int32)
     if n < 2:
@@ -291,8 +383,27 @@ def _neighbour_candidates(pos, geom, count, members, cell_of, rc, half, nb_count
 
 
 def neighbours_within(pos, geom, count, members, cell_of, rc, half):
-    """(nb_count, offsets, j, sx, sz, d2): every sphere's neighbours within rc as one flat
-    list, sphere by sphere from offsets[i] (see _neighbour_candidates)."""
+    """Every sphere's neighbours within rc as one flat list (see _neighbour_candidates).
+
+    Parameters
+    ----------
+    pos : (N, 3) float64 array
+        Centres, laterally wrapped.
+    geom : CellGeometry
+        With cells of side >= rc.
+    count, members, cell_of : int32 arrays
+        The grid's Cells fields.
+    rc : float
+        The cutoff.
+    half : bool
+        Each pair once (j > i) instead of both ways round.
+
+    Returns
+    -------
+    (nb_count, offsets, j, sx, sz, d2)
+        Per sphere its count (int64) and first index (offsets, N + 1); per listed pair the
+        partner (int32), the lateral image shifts (0 or +-lx, +-lz) and the squared distance.
+    """
     n = pos.shape[0]
     nb_count = np.zeros(n, dtype=np.int64)
     offsets = np.zeros(n + 1, dtype=np.int64)

@@ -1,5 +1,5 @@
 """Hard-sphere Monte Carlo tapping, in units of d, m g d: the settle, the taps and the
-simulation object (docs/MODELS.md, "Model 1").
+simulation object (docs/MODELS.md, the MC model).
 
 A settle runs Metropolis trial moves (simcore/mc_moves.py) under gravity.  The step
 size shrinks by `adapt_factor` at the end of every `adapt_interval` steps in which fewer
@@ -37,6 +37,7 @@ ROW_PREFETCH = True
 
 @dataclass(frozen=True)
 class SettleParams:
+    """The settle rule: step size and its adaptation (d), convergence checks, budget (steps)."""
     beta: float = math.inf        # 1 / (m g d)
     delta0: float = 0.1           # initial half-side of the trial cube, in d
     delta_min: float = 1e-3
@@ -78,6 +79,7 @@ class SettleParams:
 
 @dataclass
 class SettleResult:
+    """What a settle did: steps, accepted moves, final step size (d), checks and rebuilds."""
     steps: int = 0
     accepted: int = 0
     delta: float = 0.0
@@ -94,8 +96,20 @@ class SettleResult:
 
 
 def settle_monitor(pos, obs: ObservationParams):
-    """The solids fraction a settle watches: bulk nu over [y_lo, h - margin], or the
-    global nu where the bed is too thin for that region (tiny test beds)."""
+    """The solids fraction a settle watches.
+
+    Parameters
+    ----------
+    pos : (N, 3) float64 array
+        Centres in d, floor at y = 0.
+    obs : ObservationParams
+
+    Returns
+    -------
+    float
+        The bulk nu over [y_lo, h - margin], or the global nu where the bed is too thin
+        for that region (tiny test beds).
+    """
     h = free_surface_height(pos, obs.lx, obs.lz, 0.0)
     y_hi = h - obs.margin
     if y_hi - obs.y_lo >= MIN_REGION:
@@ -105,7 +119,22 @@ def settle_monitor(pos, obs: ObservationParams):
 
 
 def settle(pos, params: SettleParams, obs: ObservationParams, rng: np.random.Generator) -> SettleResult:
-    """Gravity-driven Metropolis settle of the hard spheres `pos` (modified in place)."""
+    """Gravity-driven Metropolis settle of hard unit spheres.
+
+    Parameters
+    ----------
+    pos : (N, 3) float64 array
+        Centres in d, floor at y = 0; laterally wrapped and settled in place.
+    params : SettleParams
+    obs : ObservationParams
+        The box (lx, lz in d) and the region the convergence monitor watches.
+    rng : numpy Generator
+        The settle's stream (from a PCG64 the rows kernel draws it in place).
+
+    Returns
+    -------
+    SettleResult
+    """
     n = pos.shape[0]
     res = SettleResult(delta=params.delta0)
     if n == 0:
@@ -176,27 +205,49 @@ def settle(pos, params: SettleParams, obs: ObservationParams, rng: np.random.Gen
 
 
 def tap_lift(pos, gamma):
-    """Raise the whole assembly by gamma (in d) off the floor."""
+    """Raise every sphere of `pos` ((N, 3), in d; in place) by gamma (d)."""
     pos[:, 1] += gamma
 
 
 def tap_dilation(pos, lam):
-    """Stretch heights about the floor contact plane y = 1/2: (y - 1/2) -> lam (y - 1/2)."""
+    """Stretch heights about the floor contact plane y = 1/2: (y - 1/2) -> lam (y - 1/2),
+    in place on `pos` ((N, 3), in d); lam is dimensionless."""
     pos[:, 1] = 0.5 + lam * (pos[:, 1] - 0.5)
 
 
 def lift_energy(y_before, y_after):
-    """Potential-energy increase per sphere of a tap, Delta U / (N m g d) = <y' - y>, from
-    the heights (in d) before and after it: gamma for a lift by gamma (to rounding),
-    (lam - 1) <y - 1/2> for a dilation, which shrinks as the bed compacts."""
+    """Potential-energy increase per sphere of a tap.
+
+    Parameters
+    ----------
+    y_before, y_after : float arrays
+        The heights before and after it, in d.
+
+    Returns
+    -------
+    float
+        Delta U / (N m g d) = <y' - y>: gamma for a lift by gamma (to rounding),
+        (lam - 1) <y - 1/2> for a dilation, which shrinks as the bed compacts.
+    """
     return float(np.mean(np.asarray(y_after) - np.asarray(y_before)))
 
 
 def dilation_matching_lift(pos, gamma):
     """The lam whose dilation raises the potential energy as much as a lift by gamma.
 
-    A lift raises every sphere by gamma; a dilation raises sphere i by
-    (lam - 1)(y_i - 1/2).  Equal mean rise gives lam = 1 + gamma / <y - 1/2>, exactly."""
+    Parameters
+    ----------
+    pos : (N, 3) float array
+        Centres in d, floor at y = 0.
+    gamma : float
+        The lift, in d.
+
+    Returns
+    -------
+    float
+        lam = 1 + gamma / <y - 1/2>, exactly: a lift raises every sphere by gamma, a
+        dilation raises sphere i by (lam - 1)(y_i - 1/2).
+    """
     mean_height = float(np.mean(pos[:, 1] - 0.5))
     if mean_height <= 0.0:
         raise ValueError("every sphere rests on the floor: no dilation can match a lift")
@@ -204,7 +255,21 @@ def dilation_matching_lift(pos, gamma):
 
 
 def overlap_report(pos, lx, lz):
-    """(smallest centre distance among pairs closer than 1.5 d, lowest centre height)."""
+    """How far a state is from admissible hard spheres.
+
+    Parameters
+    ----------
+    pos : (N, 3) float64 array
+        Centres in d, laterally wrapped.
+    lx, lz : float
+        Periods of the box, in d.
+
+    Returns
+    -------
+    (dmin, ymin) : float
+        The smallest centre distance among pairs closer than 1.5 d (inf if none) and the
+        lowest centre height, in d.
+    """
     i, j = find_pairs(pos, lx, lz, 1.5)
     dmin = math.inf
     if i.size:
@@ -217,6 +282,7 @@ def overlap_report(pos, lx, lz):
 
 @dataclass(frozen=True)
 class TapParams:
+    """A tap: a lift by gamma (d) or a dilation by lam (or lam matched to a lift by match_gamma)."""
     mode: str = "lift"               # "lift" or "dilation"
     gamma: float | None = None       # lift height, in d
     lam: float | None = None         # dilation factor
@@ -225,6 +291,7 @@ class TapParams:
 
 @dataclass(frozen=True)
 class InitialParams:
+    """The initial state: a pour (fill fraction, pour step size in d), a crystal or given positions."""
     state: str = "poured"            # "poured", "crystal" or "file" (positions given)
     fill_fraction: float = 0.3       # pour: solids fraction of the random placement
     pour_delta0: float = 0.5         # pour: initial step size of its settle
@@ -233,7 +300,7 @@ class InitialParams:
 
 
 class MCSimulation:
-    """One MC realization: its bed and the tap-and-settle protocol (SPEC "Model 1").
+    """One MC realization: its bed and the tap-and-settle protocol (docs/MODELS.md, the MC model).
 
     Holds positions only: an MC scene allocates no velocities."""
     model = "mc"

@@ -34,19 +34,31 @@ assert PREFETCH_AHEAD & (PREFETCH_AHEAD - 1) == 0
 
 @njit(cache=True, inline="always")
 def skin_for(margin, delta):
-    """The skin of rows built at step size delta: a sphere may drift margin / 2 from its
-    reference before its trial positions (up to sqrt(3) delta further) leave the skin."""
+    """The skin (d) of rows built at step size delta (d): a sphere may drift margin / 2 from
+    its reference before its trial positions (up to sqrt(3) delta further) leave the skin."""
     return margin + 2.0 * math.sqrt(3.0) * delta
 
 
 def row_skin(delta):
-    """skin_for the settle's margin, ROW_MARGIN."""
+    """skin_for the settle's margin, ROW_MARGIN: the skin (d) of rows for step size delta (d)."""
     return skin_for(ROW_MARGIN, delta)
 
 
 def row_jumps(words, ncol):
-    """The jumps the rows kernel takes from the PCG64 state `words` (pcg64_load), with
-    `ncol` uniforms per trial: up to the first uniform of trial 2 PREFETCH_AHEAD."""
+    """The jumps the rows kernel takes.
+
+    Parameters
+    ----------
+    words : uint64 array
+        A PCG64 state from pcg64_load.
+    ncol : int
+        Uniforms per trial (4 at beta = inf, 5 otherwise).
+
+    Returns
+    -------
+    uint64 array
+        pcg64_jumps up to the first uniform of trial 2 PREFETCH_AHEAD.
+    """
     return pcg64_jumps(words, ncol * (2 * PREFETCH_AHEAD + 1))
 
 
@@ -71,13 +83,13 @@ class Adaptation(NamedTuple):
 
 @njit(cache=True, inline="always")
 def _adapt_step(delta, w_steps, w_accepted, adapt):
-    """The step-size rule (SPEC), after one more step: (w_steps, w_accepted) are the steps
+    """The step-size rule, after one more step: (w_steps, w_accepted) are the steps
     before it and the moves accepted (this one included) of the current interval; at its
     end, delta shrinks by adapt_factor (not below delta_min) when fewer than
     adapt_acceptance of its steps were accepted.  Returns (delta, w_steps, w_accepted).
     The kernels keep the counts in locals and store them to `window` once per call: a
     store per trial into the array, behind an accepted move's partner writes that miss
-    the cache, held up the MC rows kernel (55 296 spheres: 1.12x the rate without it)."""
+    the cache, held up the MC rows kernel."""
     w_steps += 1
     if w_steps == adapt.interval:
         if w_accepted < adapt.acceptance * adapt.interval:
@@ -89,11 +101,31 @@ def _adapt_step(delta, w_steps, w_accepted, adapt):
 
 @njit(cache=True)
 def mc_steps(pos, geom, cells, rnd, delta, beta, window, adapt):
-    """Run one trial move per row of `rnd`.  Returns (delta, accepted, overflow).
+    """One trial move per row of `rnd` on the cell grid.
 
-    `window` = [steps, accepted] of the current adaptation window, carried
-    across calls.  `overflow` is True if a cell ran out of slots (then the
-    move that caused it is undone and the kernel stops)."""
+    Parameters
+    ----------
+    pos : (N, 3) float64 array
+        Centres in d, laterally wrapped; updated in place.
+    geom : CellGeometry
+    cells : Cells
+        The grid of `pos` (cell side >= 1 d), updated in place.
+    rnd : (T, 4 or 5) float64 array
+        The uniforms of T trials: sphere, dx, dy, dz (and the Metropolis draw at finite beta).
+    delta : float
+        Half-side of the trial cube, in d.
+    beta : float
+        1 / (m g d); inf for the hard-sphere limit.
+    window : int64 array [steps, accepted]
+        The current adaptation interval, carried across calls.
+    adapt : Adaptation
+
+    Returns
+    -------
+    (delta, accepted, overflow)
+        The step size after the moves, moves accepted, and True if a cell ran out of slots
+        (then the kernel stopped after the move that caused it).
+    """
     count, members, slot, cell_of = cells
     n = pos.shape[0]
     lx = geom.lx
@@ -302,15 +334,40 @@ def _rows_kernel(pos, rows, state, jumps, ncol, steps, delta, beta, window, adap
 
 
 def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window, adapt, skin, margin, prefetch=True):
-    """`steps` trial moves with the rule, decisions and random numbers of `mc_steps`,
-    the uniforms drawn from the PCG64 state `state` (advanced in place, `ncol` per trial),
-    overlaps tested against the neighbour rows `rows` (from build_neighbour_rows, with
-    list radius 1 + skin).  Needs 2 sqrt(3) delta <= skin - margin.  The rows are built
-    afresh if a row runs out of room, and whenever delta has shrunk so far that the skin
-    `margin + 2 sqrt(3) delta` would be under 3/4 of the present one (skin_outgrown), at
-    the start or between two trials.
+    """`steps` trial moves on the neighbour rows, with the rule, decisions and random
+    numbers of `mc_steps`.
 
-    Returns (delta, accepted, builds, rereferenced, skin, rows)."""
+    Parameters
+    ----------
+    pos : (N, 3) float64 array
+        Centres in d, laterally wrapped; updated in place.
+    rows : Rows
+        From build_neighbour_rows with list radius 1 + skin.
+    state : uint64 array
+        PCG64 state (pcg64_load), advanced in place by `ncol` uniforms per trial.
+    jumps : uint64 array
+        From row_jumps.
+    ncol : int
+        Uniforms per trial.
+    steps : int
+        Trial moves to make.
+    delta, beta, window, adapt
+        As for mc_steps.
+    skin : float
+        The rows' skin in d; needs 2 sqrt(3) delta <= skin - margin.
+    margin : float
+        The skin's part beyond the reach of the trials, in d.
+    prefetch : bool
+        Ask the CPU for the rows of coming trials ahead of time (no effect on results).
+
+    Returns
+    -------
+    (delta, accepted, builds, rereferenced, skin, rows)
+        The rows are built afresh if a row runs out of room, and whenever delta has shrunk
+        so far that the skin `margin + 2 sqrt(3) delta` would be under 3/4 of the present
+        one (skin_outgrown), at the start or between two trials: builds counts those, and
+        the rows and skin returned are the present ones.
+    """
     accepted = 0
     builds = 0
     rereferenced = 0

@@ -1,9 +1,9 @@
-"""Observables of a bed, in units of the sphere diameter d (SPEC "Observables").
+"""Observables of a bed, in units of the sphere diameter d (docs/MODELS.md, observables).
 
 Positions are passed in units of d with the floor at y_floor (0 at rest), so
 MC (which works in d) and DEM (which works in metres) share one implementation.
 
-Definitions chosen where the SPEC leaves room (also in docs/MODELS.md):
+The definitions (also in docs/MODELS.md):
 - free-surface height h: the lateral box is cut into round(L/d) columns per
   direction (width ~d); h is the mean, over the columns that hold at least one
   centre, of the top (y + 1/2) of the highest sphere whose centre lies in the
@@ -120,7 +120,7 @@ class ObservationParams:
 
 
 def observe(pos, p: ObservationParams, y_floor=0.0):
-    """All per-tap observables of SPEC.md for positions in units of d."""
+    """All per-tap observables for positions in units of d."""
     n = pos.shape[0]
     y = np.ascontiguousarray(pos[:, 1]) - y_floor
     area = p.lx * p.lz

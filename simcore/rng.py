@@ -10,7 +10,20 @@ import numpy as np
 
 
 def stage_rng(seed: int, stage: int) -> np.random.Generator:
-    """Generator for stage `stage` (0 = initial state, k = tap k) of realization `seed`."""
+    """The random stream of one stage of a realization.
+
+    Parameters
+    ----------
+    seed : int
+        The realization's seed (>= 0).
+    stage : int
+        0 for the initial state, k for tap k.
+
+    Returns
+    -------
+    numpy Generator
+        PCG64 seeded by SeedSequence(seed, spawn_key=(stage,)).
+    """
     if seed < 0 or stage < 0:
         raise ValueError(f"seed and stage must be non-negative, got seed={seed}, stage={stage}")
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(int(stage),))))
@@ -38,6 +51,7 @@ _MASK128 = (1 << 128) - 1
 
 
 def is_pcg64(rng):
+    """Whether the Generator `rng` draws from numpy's PCG64 (the kernels can then draw its stream)."""
     return type(rng.bit_generator) is np.random.PCG64
 
 

@@ -19,7 +19,7 @@ which the moving sphere's own row (just read by the trial) holds.  Why 32-bit
 copies and the packing: a trial reads, and an accepted move writes, half the
 bytes of float64 copies with separate shift and back-reference arrays, and the
 rows of 55 296 spheres built at delta = 0.1 take 22 MB (and 5.5 MB of `nbr`)
-instead of 61 MB (docs/MODELS.md, MC cost).
+instead of 61 MB (docs/decisions/).
 
 Exactness of the fixed-point copies.  A copy c of the float64 image v (what the
 float64 rows held, v = position + shift) is within 1/2 of v 2^k in every
@@ -31,8 +31,8 @@ the overlap as the float64 rows would; one inside the band is recomputed from
 the partner's float64 position and the shift, the arithmetic of the float64
 rows.  Every decision is that of float64 copies.  Why fixed point and not
 float32: the error of a float32 copy grows with the size of the coordinate (up
-to 2 L), and so did the band, to 4.6e-5 on the 55 296-sphere bed, where 0.8 % of
-trials then read the partner's float64 position from memory; the fixed-point
+to 2 L), and so did the band, to 4.6e-5 on the 55 296-sphere bed, where the trials
+inside it read the partner's float64 position from memory; the fixed-point
 band is 4 / 2^k + 1e-12: 4.8e-7 there (2^k = 2^23), 1.2e-7 on the 6 d and 12 d boxes.
 `fixed_point_scale` picks the largest 2^k that keeps coordinates up to twice
 their present bound below 2^30; a trial above that (a sphere climbing at finite
@@ -62,7 +62,8 @@ import numpy as np
 from numba import njit
 
 from .box import image_shift, shift_code, code_shift
-from .grid import CellGeometry, Cells, build_cells, cell_insert, cell_of_point, cell_remove, wrap_cell, neighbours_within
+from .grid import (CellGeometry, Cells, build_cells, cell_insert, cell_of_point, cell_remove, wrap_cell,
+                   neighbours_within)
 
 ROW_HEAD = 4      # 16-byte entries before the neighbours: position and reference, float64
 ROW_SLACK = 6     # free entries per row for pairs made by re-referencing
@@ -87,13 +88,32 @@ class Rows(NamedTuple):
 
 
 def neighbour_rows_fit(lx, lz, skin):
+    """Whether a box of periods lx x lz (in d) is wide enough for rows of this skin (d):
+    at least 3 (1 + skin) each way, so that a sphere sees at most one image of any other."""
     return lx >= 3.0 * (1.0 + skin) and lz >= 3.0 * (1.0 + skin)
 
 
 def fixed_point_scale(lx, lz, y_hi):
     """The rows' scale 2^k: the largest power of two with every coordinate of a copy or a
-    trial (x, z in [-L, 2L), y up to twice max(y_hi, 1/2) + 1) below FIXED_LIMIT / 2^k:
-    2^25 (a resolution of 3e-8 d) for the reference box, 2^23 for L = 48 d."""
+    trial (x, z in [-L, 2L), y up to twice max(y_hi, 1/2) + 1) below FIXED_LIMIT / 2^k.
+
+    Parameters
+    ----------
+    lx, lz : float
+        Periods of the box, in d.
+    y_hi : float
+        The highest centre, in d.
+
+    Returns
+    -------
+    float
+        2^k: 2^25 (a resolution of 3e-8 d) for the reference box, 2^23 for L = 48 d.
+
+    Raises
+    ------
+    ValueError
+        For a bound that is not finite or needs 2^k < 2^MIN_SCALE_BITS.
+    """
     if not (math.isfinite(lx) and math.isfinite(lz) and math.isfinite(y_hi)):
         raise ValueError(f"neighbour rows: box and heights must be finite, got L = {lx}, {lz}, top {y_hi}")
     bound = max(2.0 * lx, 2.0 * lz, 2.0 * max(y_hi, 0.5) + 1.0)
@@ -106,7 +126,8 @@ def fixed_point_scale(lx, lz, y_hi):
 
 @njit(cache=True, inline="always")
 def to_fixed(v, scale):
-    """The fixed-point copy of a coordinate: rint(v scale), exact to 1/2 (scale a power of 2)."""
+    """The fixed-point copy of a coordinate v (d): int32 rint(v scale), exact to 1/2 (scale a
+    power of 2)."""
     return np.int32(np.rint(v * scale))
 
 
@@ -124,6 +145,8 @@ def fixed_point_band(scale):
 
 @njit(cache=True, inline="always")
 def ent_meta(rev, sx, sz):
+    """The meta word of an entry: back reference `rev` (the entry of the same pair in the
+    partner's row) and the codes of the image shifts sx, sz (-L, 0 or +L)."""
     return (rev << REV_SHIFT) | (shift_code(sx) << 2) | shift_code(sz)
 
 
@@ -131,23 +154,25 @@ def ent_meta(rev, sx, sz):
 def reverse_meta(m, k):
     """The meta of the other end of the pair whose entry k holds meta m: rev = k and both
     shift codes negated (2 - code), in integer arithmetic: ent_meta(k, -sx, -sz) costs two
-    float branches per partner in every accepted MC move (the reference tap ran at
-    0.84x in 3 rounds)."""
+    float branches per partner in every accepted MC move."""
     return (k << REV_SHIFT) | (0b1010 - (m & 0b1111))
 
 
 @njit(cache=True, inline="always")
 def meta_rev(m):
+    """The back reference of the meta word m."""
     return m >> REV_SHIFT
 
 
 @njit(cache=True, inline="always")
 def meta_shift_x(m, lx):
+    """The x shift (-lx, 0 or +lx) of the meta word m."""
     return code_shift((m >> 2) & 3, lx)
 
 
 @njit(cache=True, inline="always")
 def meta_shift_z(m, lz):
+    """The z shift (-lz, 0 or +lz) of the meta word m."""
     return code_shift(m & 3, lz)
 
 
@@ -158,7 +183,7 @@ def _row_storage(e_total):
     on large beds nearly every access missed the TLB with 4 KiB pages.  numpy's allocator
     asks the kernel for transparent huge pages for blocks of 4 MiB and more (madvise),
     which the rows reach from about 10 000 spheres on (16 B per entry, ~25 entries per
-    sphere); numba's allocator does not (docs/MODELS.md, MC cost)."""
+    sphere); numba's allocator does not (docs/decisions/)."""
     if e_total >= MAX_ENTRIES:
         raise ValueError(f"neighbour rows: {e_total} entries are more than the {MAX_ENTRIES} a back reference can name")
     buf = np.empty(16 * e_total + 64, dtype=np.uint8)

@@ -1,4 +1,4 @@
-"""Discrete element tapping (SPEC "Model 2"): inelastic frictional soft spheres.
+"""Discrete element tapping (docs/MODELS.md, the DEM): inelastic frictional soft spheres.
 
 - `params`: the typed parameter records and the time-step choice,
 - `laws`: the contact laws (Walton-Braun normal, Walton tangential) and their history record,

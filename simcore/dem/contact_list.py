@@ -5,7 +5,7 @@ compiler vectorises (four contacts per AVX2 instruction).
 Why: evaluated pair by pair inside the neighbour loop, Walton's tangential law is
 one long serial chain per contact (normal force, bracket, cube root, update,
 Coulomb cap) and the core waits on it; over a block of contacts in separate
-arrays the chains of four contacts run side by side (docs/MODELS.md, Cost).
+arrays the chains of four contacts run side by side (docs/decisions/).
 
 The list holds every pair of the neighbour list closer than d + margin (and every
 floor contact closer than d/2 + margin), touching or not, and stays fixed until
@@ -63,7 +63,7 @@ from .laws import walton_tangential_irregular, walton_tangential_regular, T_MAG,
 
 BLOCK = 1024            # lanes per block
 ROW = BLOCK + 8         # a row of a block, padded by one cache line: rows 8 KiB apart would all
-                        # fall into the same cache sets and alias in the store buffer (2x slower)
+                        # fall into the same cache sets and alias in the store buffer
 KEPT, TEMP = 6, 17
 # rows of a block of S, kept from step to step (the history: alpha_max, T, |T| signed by
 # the branch flag, r*) ...
@@ -91,7 +91,7 @@ def allocate(n, max_lanes_per_sphere):
     state: position, velocity, spin and position at the last build of the list
     (columns K_*), force and torque (F_*).  One sphere's record is one or two
     cache lines instead of five arrays; the gather and scatter, which visit the
-    spheres of each pair in no particular order, ran 1.2x faster on them."""
+    spheres of each pair in no particular order, run faster on them."""
     if n > PARTNER:
         raise ValueError(f"contact list: {n} spheres are more than the {int(PARTNER)} a lane can name")
     lanes = n * max_lanes_per_sphere
@@ -104,7 +104,7 @@ def allocate(n, max_lanes_per_sphere):
 @njit(cache=True, error_model="numpy", inline="always")
 def _base(q):
     """Offset of lane q in the flat storage (add a row offset C_*).  Flat indexing:
-    the same access through a 2D array ran 7x slower in the scatter."""
+    the same access through a 2D array is much slower in the scatter."""
     b = q // BLOCK
     return b * WIDTH + (q - b * BLOCK)
 
@@ -282,8 +282,8 @@ def valid(spread2, lowest_dy, yf_change, margin):
 def _gather_block(B, q0, npair, mb, ci, cj, kin, yf, lx, lz):
     """Step 1 for the lanes q0 .. q0 + mb of one block (its step rows B), whose first
     npair are pairs: separation i - j (the floor: straight down to it), v_i - v_j,
-    w_i + w_j.  Rows at constant offsets from the block and a loop index from 0 made
-    this loop 1.6x faster than indexing through _base."""
+    w_i + w_j.  Rows at constant offsets from the block and a loop index from 0 make
+    this loop faster than indexing through _base."""
     for c in range(npair):
         i = ci[q0 + c]
         p = cj[q0 + c]

@@ -1,4 +1,4 @@
-"""Contact laws of the DEM model (SPEC "Model 2"), as small njit units.
+"""Contact laws of the DEM model (docs/MODELS.md, the DEM), as small njit units.
 
 Both laws act on one contact between sphere i and a partner j (another sphere
 or the floor, which has infinite mass); the same functions serve both.  Every
@@ -115,7 +115,7 @@ def walton_braun_energy(alpha, alpha_max, k1, k2):
 @njit(cache=True, error_model="numpy", inline="always")
 def cube_root(x):
     """x^(1/3) for x >= 0, to within 1e-14 relative, without a branch (libm's cbrt
-    costs ~20 ns here and stops the contact loop from vectorising).
+    is slower and stops the contact loop from vectorising).
 
     A first guess from the high 32 bits of x (exponent and mantissa divided by
     three, relative error < 4 %; integer arithmetic on 32-bit quantities, which
@@ -126,7 +126,7 @@ def cube_root(x):
     and the steps are done on 1 in their place: from x = 0 the guess 2^-342 would
     make y^3 subnormal, and every subnormal operand costs an Intel core a microcode
     assist (a third of the four-lane vectors of the contact loop hit one, and the law
-    pass of a bed at rest ran 1.2x slower).  Above 1e-90 the arithmetic is unchanged."""
+    pass of a bed at rest slowed down).  Above 1e-90 the arithmetic is unchanged."""
     normal = x >= 1e-90
     x = x if normal else 1.0
     hi = bits_of(x) >> 32

@@ -10,10 +10,10 @@ from typing import Optional
 
 # Defaults (documented in docs/MODELS.md, section DEM).  A scene's defaults are those of
 # analysis/config/schemas/scene.schema.yaml; tests/test_layout.py checks that they agree with these.
-STANDARD_GRAVITY = 9.81              # m/s^2 (SPEC)
+STANDARD_GRAVITY = 9.81              # m/s^2
 DEFAULT_STEPS_PER_COLLISION = 25.0   # dt = t_c / n
 DEFAULT_SKIN = 0.1                   # neighbour-list skin, in d (a settled bed lists 4.1 partners per sphere,
-                                     # 2.7 touching; 0.2 lists 4.8 and runs 5-17 % slower at rest)
+                                     # 2.7 touching; 0.2 lists 4.8, which the force loop visits)
 DEFAULT_OVERLAP_LIMIT = 0.05         # overlap / d beyond which a run is declared unstable
 DEFAULT_ENERGY_GROWTH = 0.01         # allowed growth of the undriven mechanical energy, in N m g d
 DEFAULT_CHECK_INTERVAL = 250         # steps between the checks done outside the kernel

@@ -17,9 +17,8 @@ repeats an uninterrupted one bit for bit.
 Memory order follows space: a pour is numbered cell by cell before it starts,
 and every tap begins by numbering the spheres cell by cell again (`renumber`), so
 that the force loop finds a sphere's partners near it in memory however the bed
-has rearranged and whatever order a bed given from a file came in (at 55 296
-spheres a bed numbered as tiled ran 1.23x slower than numbered by cell,
-docs/MODELS.md).  `label[s]` is the sphere held in slot s; positions are handed
+has rearranged and whatever order a bed given from a file came in (the
+measurement is in docs/decisions/).  `label[s]` is the sphere held in slot s; positions are handed
 out by label, so a sphere keeps its number in every output.
 """
 import math
@@ -40,7 +39,7 @@ MAX_CONTACTS_PER_SPHERE = 8   # contact-list lanes per sphere on average: a sett
                               # which 2.76 touch; at most 6 touching pairs (12 neighbours, each pair
                               # counted once) and the floor; more means spheres overlapping far beyond
                               # a packing
-CONTACT_MARGIN = 0.002    # in d: pairs listed for the laws when closer than (1 + margin) d (docs/MODELS.md, Cost)
+CONTACT_MARGIN = 0.002    # in d: pairs listed for the laws when closer than (1 + margin) d (docs/decisions/)
 CONSECUTIVE_QUIET_CHECKS = 2
 
 
