@@ -33,6 +33,16 @@ class CellGeometry(NamedTuple):
     lz: float
 
 
+class Candidates(NamedTuple):
+    """Every sphere's neighbours within a cutoff as one flat list, sphere by sphere."""
+    count: np.ndarray      # int64 (N): neighbours of sphere i
+    offsets: np.ndarray    # int64 (N + 1): where the run of sphere i starts
+    j: np.ndarray          # int32: the partner
+    sx: np.ndarray         # float64: the partner's lateral image shift in x (0 or +-lx)
+    sz: np.ndarray         # float64: the same in z
+    d2: np.ndarray         # float64: the squared centre distance
+
+
 class Cells(NamedTuple):
     """The members of each cell: count[c] of them in members[c, :count[c]] (int32); sphere i
     is members[cell_of[i], slot[i]]."""
@@ -327,18 +337,18 @@ def find_pairs(pos, lx, lz, rc, capacity=32):
     if n < 2:
         return empty, empty
     geom = make_geometry(lx, lz, float(pos[:, 1].min()), float(pos[:, 1].max()) + rc, rc)
-    count, members, _, cell_of = cells_for(pos, geom, capacity)
-    nb_count, _, out_j, _, _, _ = neighbours_within(pos, geom, count, members, cell_of, rc, True)
-    return np.repeat(np.arange(n, dtype=np.int32), nb_count), out_j
+    near = neighbours_within(pos, geom, cells_for(pos, geom, capacity), rc, True)
+    return np.repeat(np.arange(n, dtype=np.int32), near.count), near.j
 
 
 @njit(cache=True)
-def _neighbour_candidates(pos, geom, count, members, cell_of, rc, half, nb_count, out_j, out_sx, out_sz, out_d2,
-                          offsets, fill):
-    """Count (fill = False) or list (fill = True, at `offsets`) every periodic neighbour
-    within rc of each sphere: both ways round, or with `half` only those of higher index
-    (each pair once, i < j).  The one walk over the 27 cells around a sphere, for the
-    neighbour rows and for find_pairs."""
+def _neighbour_candidates(pos, geom, cells, rc, half, out, fill):
+    """Count (fill = False, into out.count) or list (fill = True, into `out` from
+    out.offsets) every periodic neighbour within rc of each sphere: both ways round, or
+    with `half` only those of higher index (each pair once, i < j).  The one walk over
+    the 27 cells around a sphere, for the neighbour rows and for find_pairs."""
+    count, members, cell_of = cells.count, cells.members, cells.cell_of
+    nb_count, offsets, out_j, out_sx, out_sz, out_d2 = out
     nx = geom.nx
     ny = geom.ny
     nz = geom.nz
@@ -382,7 +392,7 @@ def _neighbour_candidates(pos, geom, count, members, cell_of, rc, half, nb_count
         nb_count[i] = k
 
 
-def neighbours_within(pos, geom, count, members, cell_of, rc, half):
+def neighbours_within(pos, geom, cells, rc, half):
     """Every sphere's neighbours within rc as one flat list (see _neighbour_candidates).
 
     Parameters
@@ -391,32 +401,27 @@ def neighbours_within(pos, geom, count, members, cell_of, rc, half):
         Centres, laterally wrapped.
     geom : CellGeometry
         With cells of side >= rc.
-    count, members, cell_of : int32 arrays
-        The grid's Cells fields.
+    cells : Cells
+        The grid of `pos`.
     rc : float
-        The cutoff.
+        The cutoff, in the unit of `pos`.
     half : bool
         Each pair once (j > i) instead of both ways round.
 
     Returns
     -------
-    (nb_count, offsets, j, sx, sz, d2)
-        Per sphere its count (int64) and first index (offsets, N + 1); per listed pair the
-        partner (int32), the lateral image shifts (0 or +-lx, +-lz) and the squared distance.
+    Candidates
     """
     n = pos.shape[0]
     nb_count = np.zeros(n, dtype=np.int64)
     offsets = np.zeros(n + 1, dtype=np.int64)
     dummy_i = np.empty(0, dtype=np.int32)
     dummy_f = np.empty(0)
-    _neighbour_candidates(pos, geom, count, members, cell_of, rc, half, nb_count, dummy_i, dummy_f, dummy_f,
-                          dummy_f, offsets, False)
+    _neighbour_candidates(pos, geom, cells, rc, half, Candidates(nb_count, offsets, dummy_i, dummy_f, dummy_f, dummy_f),
+                          False)
     np.cumsum(nb_count, out=offsets[1:])
     total = offsets[n]
-    cand_j = np.empty(total, dtype=np.int32)
-    cand_sx = np.empty(total)
-    cand_sz = np.empty(total)
-    cand_d2 = np.empty(total)
-    _neighbour_candidates(pos, geom, count, members, cell_of, rc, half, nb_count, cand_j, cand_sx, cand_sz,
-                          cand_d2, offsets, True)
-    return nb_count, offsets, cand_j, cand_sx, cand_sz, cand_d2
+    out = Candidates(nb_count, offsets, np.empty(total, dtype=np.int32), np.empty(total), np.empty(total),
+                     np.empty(total))
+    _neighbour_candidates(pos, geom, cells, rc, half, out, True)
+    return out

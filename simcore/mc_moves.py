@@ -23,8 +23,8 @@ from .box import image_shift, wrap_once
 from .grid import cell_of_point, cell_insert, cell_remove, unit_sphere_overlaps
 from .intrinsics import prefetch_row, prefetch_item, store_entry
 from .rng import pcg64_jumps, pcg64_advance, pcg64_uniform
-from .rows import (build_neighbour_rows, rereference, fixed_point_band, to_fixed, ent_meta, meta_rev, meta_shift_x,
-                   meta_shift_z, reverse_meta, ROW_HEAD, META, FIXED_LIMIT)
+from .rows import (Rows, build_neighbour_rows, rereference, fixed_point_band, to_fixed, ent_meta, meta_rev,
+                   meta_shift_x, meta_shift_z, reverse_meta, ROW_HEAD, META, FIXED_LIMIT)
 
 ROW_MARGIN = 0.2       # skin of the rows = ROW_MARGIN + 2 sqrt(3) delta at their build
 PREFETCH_AHEAD = 8     # trials: the row of trial t + PREFETCH_AHEAD is fetched during trial t,
@@ -69,6 +69,16 @@ def skin_outgrown(skin, margin, delta):
     (~15 instead of ~9 per sphere at delta = 0.001 after a build at 0.1), which every trial
     reads and every accepted move writes, so they are built afresh."""
     return skin_for(margin, delta) < 0.75 * skin
+
+
+class RowMoves(NamedTuple):
+    """What mc_steps_rows did, and the rows to carry on with."""
+    delta: float           # the step size after the moves, in d
+    accepted: int          # moves accepted
+    builds: int            # builds of the rows
+    rereferenced: int      # spheres re-referenced
+    skin: float            # the present rows' skin, in d
+    rows: Rows             # the present rows
 
 
 class Adaptation(NamedTuple):
@@ -362,7 +372,7 @@ def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window, ada
 
     Returns
     -------
-    (delta, accepted, builds, rereferenced, skin, rows)
+    RowMoves
         The rows are built afresh if a row runs out of room, and whenever delta has shrunk
         so far that the skin `margin + 2 sqrt(3) delta` would be under 3/4 of the present
         one (skin_outgrown), at the start or between two trials: builds counts those, and
@@ -389,4 +399,4 @@ def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window, ada
         skin = skin_for(margin, delta)
         rows = build_neighbour_rows(pos, lx, lz, skin)
         builds += 1
-    return delta, accepted, builds, rereferenced, skin, rows
+    return RowMoves(delta, accepted, builds, rereferenced, skin, rows)

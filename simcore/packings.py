@@ -11,7 +11,7 @@ import numpy as np
 from numba import njit
 
 from .box import wrap_lateral
-from .grid import make_geometry, empty_cells, cell_of_point, cell_insert, unit_sphere_overlaps, find_pairs
+from .grid import Cells, make_geometry, empty_cells, cell_of_point, cell_insert, unit_sphere_overlaps, find_pairs
 
 
 def region_height(n, lx, lz, fill_fraction):
@@ -22,32 +22,52 @@ def region_height(n, lx, lz, fill_fraction):
 
 
 def random_placement(n, lx, lz, rng, fill_fraction=0.3, y_lo=0.0, max_trials_per_sphere=200):
-    """n non-overlapping unit spheres placed uniformly at random above y_lo + 1/2,
-    in a region of the height that gives solids fraction `fill_fraction`.
+    """n non-overlapping unit spheres placed uniformly at random above y_lo + 1/2 (random
+    sequential addition), in a region of the height that gives solids fraction
+    `fill_fraction`.
 
-    Random sequential addition jams near 0.38, so fill fractions above 0.35 are refused.
+    Parameters
+    ----------
+    n : int
+    lx, lz : float
+        Periods of the box, in d.
+    rng : numpy Generator
+    fill_fraction : float
+        In (0, 0.35]: random sequential addition jams near 0.38.
+    y_lo : float
+        The floor, in d.
+    max_trials_per_sphere : int
+        Candidate centres tried per sphere before giving up.
+
+    Returns
+    -------
+    (n, 3) float64 array
+        Centres in d.
     """
     if not 0.0 < fill_fraction <= 0.35:
         raise ValueError(f"fill_fraction must be in (0, 0.35] for random placement, got {fill_fraction}")
     height = max(region_height(n, lx, lz, fill_fraction), 1.0)
     pos = np.zeros((n, 3))
     geom = make_geometry(lx, lz, y_lo, y_lo + height, 1.0)
-    count, members, slot, cell_of = empty_cells(geom, 16, n)
+    cells = Cells(*empty_cells(geom, 16, n))
     placed = 0
     budget = max_trials_per_sphere * n
     while placed < n and budget > 0:
         batch = min(budget, 4 * (n - placed) + 64)
         trials = rng.random((batch, 3))
         budget -= batch
-        placed += _place(pos, placed, trials, geom, count, members, slot, cell_of, lx, lz, y_lo, height)
+        placed += _place(pos, placed, trials, geom, cells, y_lo, height)
     if placed < n:
         raise RuntimeError(f"random placement placed only {placed} of {n} spheres; lower fill_fraction")
     return pos
 
 
 @njit(cache=True)
-def _place(pos, placed, trials, geom, count, members, slot, cell_of, lx, lz, y_lo, height):
+def _place(pos, placed, trials, geom, cells, y_lo, height):
     """Try the candidate centres `trials` (uniform in [0,1)^3) in order; keep those that fit."""
+    count, members, slot, cell_of = cells
+    lx = geom.lx
+    lz = geom.lz
     n = pos.shape[0]
     added = 0
     for t in range(trials.shape[0]):

@@ -213,8 +213,9 @@ def _set_entry(e, j, x, y, z, meta_e, ent, nbr, scale):
 
 
 @njit(cache=True)
-def _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, hd, ent, nbr,
-                   scale):
+def _assemble_rows(pos, cand, start, deg, hd, ent, nbr, scale):
+    """Fill the rows from the Candidates `cand` (each run sorted in place, nearest first)."""
+    nb_count, offsets, cand_j, cand_sx, cand_sz, cand_d2 = cand
     n = pos.shape[0]
     ent[:] = 0
     nbr[:] = -1
@@ -288,14 +289,14 @@ def build_neighbour_rows(pos, lx, lz, skin):
     count, members, slot, cell_of, bad = build_cells(pos, geom, REF_CELL_CAPACITY)
     if bad >= 0:
         raise RuntimeError("neighbour rows: a cell holds more than 64 centres (overlapping spheres?)")
-    nb_count, offsets, cand_j, cand_sx, cand_sz, cand_d2 = neighbours_within(pos, geom, count, members, cell_of, rc,
-                                                                             False)
+    cells = Cells(count, members, slot, cell_of)
+    cand = neighbours_within(pos, geom, cells, rc, False)
     start = np.empty(n + 1, dtype=np.int32)
     deg = np.empty(n, dtype=np.int32)
-    _row_starts(nb_count, ROW_SLACK, start)
+    _row_starts(cand.count, ROW_SLACK, start)
     hd, ent, nbr = _row_storage(int(start[n]))
-    _assemble_rows(pos, nb_count, cand_j, cand_sx, cand_sz, cand_d2, offsets, start, deg, hd, ent, nbr, scale)
-    return Rows(start, deg, hd, ent, nbr, scale, geom, Cells(count, members, slot, cell_of))
+    _assemble_rows(pos, cand, start, deg, hd, ent, nbr, scale)
+    return Rows(start, deg, hd, ent, nbr, scale, geom, cells)
 
 
 @njit(cache=True)
