@@ -17,9 +17,8 @@ repeats an uninterrupted one bit for bit.
 Memory order follows space: a pour is numbered cell by cell before it starts,
 and every tap begins by numbering the spheres cell by cell again (`renumber`), so
 that the force loop finds a sphere's partners near it in memory however the bed
-has rearranged and whatever order a bed given from a file came in (at 55 296
-spheres a bed numbered as tiled ran 1.23x slower than numbered by cell,
-docs/MODELS.md).  `label[s]` is the sphere held in slot s; positions are handed
+has rearranged and whatever order a bed given from a file came in (the
+measurement is in docs/decisions/).  `label[s]` is the sphere held in slot s; positions are handed
 out by label, so a sphere keeps its number in every output.
 """
 import math
@@ -27,7 +26,7 @@ import math
 import numpy as np
 
 from ..observables import ObservationParams, free_surface_height, slab_solid_volume, SPHERE_VOLUME
-from ..cells import cell_order
+from ..grid import cell_order
 from ..packings import random_placement, fcc_crystal, region_height
 from . import contact_list as C
 from . import kernels as K
@@ -40,7 +39,7 @@ MAX_CONTACTS_PER_SPHERE = 8   # contact-list lanes per sphere on average: a sett
                               # which 2.76 touch; at most 6 touching pairs (12 neighbours, each pair
                               # counted once) and the floor; more means spheres overlapping far beyond
                               # a packing
-CONTACT_MARGIN = 0.002    # in d: pairs listed for the laws when closer than (1 + margin) d (docs/MODELS.md, Cost)
+CONTACT_MARGIN = 0.002    # in d: pairs listed for the laws when closer than (1 + margin) d (docs/decisions/)
 CONSECUTIVE_QUIET_CHECKS = 2
 
 
@@ -197,7 +196,7 @@ class DEMSimulation:
         self._initial_forces(0.0)
 
     def renumber(self, order=None):
-        """Number the spheres cell by cell (simcore.cells.cell_order) at their present places,
+        """Number the spheres cell by cell (simcore.grid.cell_order) at their present places,
         or slot s <- slot order[s]: every per-sphere array is permuted, every listed pair
         with its history moves to the row of its lower new number
         (simcore.dem.neighbours.renumbered_lists), then the neighbour list is rebuilt.  The
