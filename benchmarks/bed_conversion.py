@@ -10,28 +10,26 @@ import json
 import sys
 
 import numpy as np
-import xarray as xr
-import yaml
 
 from analysis.config.build import observation_params
+from analysis.store import reading
 from simcore.mc import overlap_report
 from simcore.observables import observe
 from simcore.packings import push_apart
 
 
 def beds(path):
-    with xr.open_dataset(path) as ds:
-        if "snapshot" in ds.coords:
-            for t in ds["snapshot"].values:
-                yield int(t), ds["snapshot_position"].sel(snapshot=t).values.astype(np.float64)
-        yield int(ds.attrs["taps_done"]), ds["position"].values.astype(np.float64)
+    """(tap, positions in d) of every bed the file records: its snapshots, then its last tap."""
+    ds = reading.read_dataset(path)
+    for t in reading.snapshot_taps(ds):
+        yield int(t), reading.snapshot_positions(ds, t).astype(np.float64)
+    yield reading.taps_done(ds), reading.final_positions(ds).astype(np.float64)
 
 
 def main(paths):
     rows = []
     for path in paths:
-        with xr.open_dataset(path) as ds:
-            scene = yaml.safe_load(ds.attrs["scene"])
+        scene = reading.recorded_scene(path)
         obs = observation_params(scene)
         seen = set()
         for tap, pos in beds(path):

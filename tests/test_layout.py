@@ -157,3 +157,27 @@ def test_no_import_circle_anywhere_in_simcore_or_analysis():
                   for m, targets in graph.items() if m.split(".")[0] == package}
         circle = import_circle(inside)
         assert circle is None, "import circle: " + " -> ".join(circle)
+
+
+# the netCDF readers of xarray and netCDF4; outside analysis/store only the report opens
+# files with them, and those are derived datasets and ensemble cubes, never realizations
+NETCDF_OPENERS = {"xr": {"open_dataset", "open_mfdataset", "load_dataset", "open_dataarray"},
+                  "netCDF4": {"Dataset", "MFDataset"}}
+DERIVED_READERS = {"analysis/present/report.py"}
+
+
+def test_only_the_store_opens_netcdf_files_so_it_alone_knows_the_realization_format():
+    """Realization files (and parts, segments, beds) are read through analysis.store; a
+    module elsewhere that opened one would depend on the format's variable names."""
+    offenders = []
+    files = [*(ROOT / "analysis").rglob("*.py"), *(ROOT / "workflow" / "scripts").glob("*.py"),
+             *(ROOT / "benchmarks").glob("*.py")]
+    for f in files:
+        rel = f.relative_to(ROOT).as_posix()
+        if rel.startswith("analysis/store/") or rel in DERIVED_READERS:
+            continue
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                    and node.attr in NETCDF_OPENERS.get(node.value.id, ()):
+                offenders.append(f"{rel}:{node.lineno}: {node.value.id}.{node.attr}")
+    assert not offenders, offenders
