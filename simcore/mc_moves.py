@@ -192,21 +192,23 @@ def _sphere_of_trial(s_hi, s_lo, jumps, k, ncol, n):
 
 
 @njit(cache=True)
-def _rows_kernel(pos, rows, state, jumps, ncol, steps, delta, beta, window, adapt, skin, margin, prefetch):
+def _rows_kernel(pos, start, deg, hd, ent, nbr, scale, lx, lz, rows, state, jumps, ncol, steps, delta, beta,
+                 window, adapt, skin, margin, prefetch):
     """Up to `steps` trial moves on the neighbour rows.  Returns (done, delta, accepted,
     rereferenced); done < steps means the rows must be built afresh before trial `done`:
     either that trial found no room to re-reference its sphere or would reach above the
     rows' fixed-point range (it is not consumed), or the step size adapted after trial
-    done - 1 has outgrown the skin (skin_outgrown)."""
-    start, deg, hd, ent, nbr = rows.start, rows.deg, rows.hd, rows.ent, rows.nbr
-    lx = rows.grid.lx
-    lz = rows.grid.lz
+    done - 1 has outgrown the skin (skin_outgrown).
+
+    The arrays and numbers the trial loop reads (start ... nbr, scale, lx, lz) are the
+    fields of `rows`, passed on their own: read through the NamedTuple inside this loop
+    they made the reference tap measurably slower (docs/decisions/0015).  `rows` itself
+    goes to `rereference`, off the hot path."""
     half_skin2 = 0.25 * skin * skin
     rereferenced = 0
     n = pos.shape[0]
     finite_beta = beta < np.inf
     # squared distances in units of 1 / scale^2, exact in int64: beyond the band they decide
-    scale = rows.scale
     band = fixed_point_band(scale)
     lo_fixed = np.int64(math.floor((1.0 - band) * scale * scale))
     hi_fixed = np.int64(math.ceil((1.0 + band) * scale * scale))
@@ -389,8 +391,9 @@ def mc_steps_rows(pos, rows, state, jumps, ncol, steps, delta, beta, window, ada
         rows = build_neighbour_rows(pos, lx, lz, skin)
         builds += 1
     while True:
-        done, delta, acc, rr = _rows_kernel(pos, rows, state, jumps, ncol, left, delta, beta, window, adapt, skin,
-                                            margin, prefetch)
+        done, delta, acc, rr = _rows_kernel(pos, rows.start, rows.deg, rows.hd, rows.ent, rows.nbr, rows.scale,
+                                            lx, lz, rows, state, jumps, ncol, left, delta, beta, window, adapt,
+                                            skin, margin, prefetch)
         accepted += acc
         rereferenced += rr
         left -= done
