@@ -90,7 +90,7 @@ def _check_memory(sc, taps, what):
     """Refuse a run the machine cannot hold, before allocating anything."""
     import psutil
     from analysis.run.cost import memory_bytes
-    need = memory_bytes(sc.mapping, taps)
+    need = memory_bytes(sc, taps)
     have = psutil.virtual_memory().available
     if need > have:
         raise scenes.SceneError(

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from analysis.config.build import as_scene, dem_params, profile_top
+
 MC_TRIALS_PER_SECOND = 1.4e7
 MC_STEPS_PER_PARTICLE = {"pour": 8000.0, "tap": 5500.0}
 DEM_PARTICLE_STEPS_PER_SECOND = 8.0e6   # reference scene with friction (mu = 0.1), planning rate
@@ -26,29 +28,45 @@ DEM_POUR_SECONDS = 1.5          # simulated time of a pour, s
 
 
 def realization_seconds(scene, taps):
-    """Estimated wall time (s, one core) of one realization of a validated scene."""
-    n = scene["n_particles"]
-    if scene["model"] == "mc":
-        pour = MC_STEPS_PER_PARTICLE["pour"] * n if scene["initial"]["state"] == "poured" else 0.0
+    """Estimated wall time of one realization.
+
+    Parameters
+    ----------
+    scene : Scene or dict
+        The typed scene (or a validated scene mapping).
+    taps : int
+        Taps after the initial state.
+
+    Returns
+    -------
+    float
+        Seconds on one core."""
+    scene = as_scene(scene)
+    n = scene.n_particles
+    poured = scene.initial.state == "poured"
+    if scene.model == "mc":
+        pour = MC_STEPS_PER_PARTICLE["pour"] * n if poured else 0.0
         return (pour + MC_STEPS_PER_PARTICLE["tap"] * n * taps) / MC_TRIALS_PER_SECOND
     from simcore.dem.params import choose_dt
-    from analysis.config.build import dem_params
     p = dem_params(scene)
     dt = choose_dt(p.material, p.integrator)
-    drv = scene["drive"]
-    motion = drv["duration"] if drv["mode"] == "vibration" else 0.5 / drv["frequency"]
-    relax = drv["relax_time"] if drv.get("relax_ke_threshold") is None else drv["relax_max"]
-    steps = (DEM_POUR_SECONDS if scene["initial"]["state"] == "poured" else 0.0) / dt + taps * (motion + relax) / dt
+    drv = scene.drive
+    motion = drv.duration if drv.mode == "vibration" else 0.5 / drv.frequency
+    relax = drv.relax_time if drv.relax_ke_threshold is None else drv.relax_max
+    steps = (DEM_POUR_SECONDS if poured else 0.0) / dt + taps * (motion + relax) / dt
     return steps * n / DEM_PARTICLE_STEPS_PER_SECOND
 
 
 def seconds_per_tap(scene):
-    """Estimated wall time (s, one core) of one tap of a validated scene."""
+    """Estimated wall time (s, one core) of one tap of a scene (Scene or validated mapping)."""
+    scene = as_scene(scene)
     return realization_seconds(scene, 1) - realization_seconds(scene, 0)
 
 
 def segment_seconds(scene, first, last):
-    """Estimated wall time of the job that runs taps first..last (tap 0: the initial state)."""
+    """Estimated wall time (s, one core) of the job that runs taps first..last (tap 0: the
+    initial state) of a scene (Scene or validated mapping)."""
+    scene = as_scene(scene)
     return (realization_seconds(scene, 0) if first == 0 else 0.0) + seconds_per_tap(scene) * (last - max(first, 1) + 1)
 
 
@@ -74,18 +92,30 @@ DEM_STATE_BYTES_PER_PARTICLE = 2200     # positions ... tangential histories of 
 
 
 def realization_bytes(scene, taps):
-    """Upper bound of the size (bytes) of one realization file of `taps` taps."""
-    from analysis.config.build import profile_top
+    """Upper bound of the size of one realization file.
+
+    Parameters
+    ----------
+    scene : Scene or dict
+        The typed scene (or a validated scene mapping).
+    taps : int
+        Taps after the initial state.
+
+    Returns
+    -------
+    int
+        Bytes, uncompressed."""
     from analysis.store.profiles import profile_schedule
-    n = scene["n_particles"]
-    bins = int(math.ceil(profile_top(scene) / scene["observe"]["bin_width"]))
+    scene = as_scene(scene)
+    n = scene.n_particles
+    bins = int(math.ceil(profile_top(scene) / scene.observe.bin_width))
     per_tap = SCALARS_PER_TAP * 8
-    if scene["model"] == "dem" and scene["record"]["nu_time_series"]:
-        dr = scene["drive"]
-        span = (dr["duration"] or 0.0) + max(dr["relax_time"], dr["relax_max"]) + 0.5 / dr["frequency"]
-        per_tap += 2 * 8 * int(span / scene["record"]["series_interval"] + 2)
-    profiles = profile_schedule(scene).count_up_to(taps) * (2 * bins + 16) * 4
-    snapshots = len([t for t in scene["observe"]["snapshots"] if t <= taps]) * n * 3 * 8
+    if scene.model == "dem" and scene.record.nu_time_series:
+        dr = scene.drive
+        span = (dr.duration or 0.0) + max(dr.relax_time, dr.relax_max) + 0.5 / dr.frequency
+        per_tap += 2 * 8 * int(span / scene.record.series_interval + 2)
+    profiles = profile_schedule(scene.mapping).count_up_to(taps) * (2 * bins + 16) * 4
+    snapshots = len([t for t in scene.observe.snapshots if t <= taps]) * n * 3 * 8
     return (taps + 1) * per_tap + profiles + snapshots + state_bytes(scene)
 
 
@@ -100,23 +130,37 @@ PROCESS_BYTES = 400e6
 
 
 def memory_bytes(scene, taps):
-    """Estimated peak memory (bytes) of one run of `taps` taps of a validated scene."""
-    n = scene["n_particles"]
-    area = scene["box"]["lx"] * scene["box"]["lz"]
-    start = n * math.pi / 6 / (area * scene["initial"]["fill_fraction"]) + 2.0     # the pour's tall region
-    if scene["model"] == "mc":
-        tap = scene["tap"]
-        reach = start * tap.get("lam", 1.0) + tap.get("gamma", 0.0) + tap.get("match_gamma", 0.0)
+    """Estimated peak memory of one run.
+
+    Parameters
+    ----------
+    scene : Scene or dict
+        The typed scene (or a validated scene mapping).
+    taps : int
+        Taps after the initial state.
+
+    Returns
+    -------
+    float
+        Bytes."""
+    scene = as_scene(scene)
+    n = scene.n_particles
+    area = scene.box.lx * scene.box.lz
+    start = n * math.pi / 6 / (area * scene.initial.fill_fraction) + 2.0     # the pour's tall region
+    if scene.model == "mc":
+        tap = scene.tap
+        reach = start * _or(tap.lam, 1.0) + _or(tap.gamma, 0.0) + _or(tap.match_gamma, 0.0)
         per = MC_BYTES_PER_PARTICLE
     else:
-        dr = scene["drive"]
-        g = scene["gravity"] or 9.81
-        omega = 2 * math.pi * dr["frequency"]
-        if "epsilon" in dr:     # A from the bed height, here the height of a bed at solids fraction 0.55
-            h = n * math.pi / 6 / (area * 0.55) * scene["material"]["diameter"]
-            a = math.sqrt(2 * g * h * (dr["epsilon"] - 1.0)) / omega / scene["material"]["diameter"]
+        dr = scene.drive
+        g = scene.gravity or 9.81
+        omega = 2 * math.pi * dr.frequency
+        d = scene.material.diameter
+        if dr.epsilon is not None:     # A from the bed height, here the height of a bed at solids fraction 0.55
+            h = n * math.pi / 6 / (area * 0.55) * d
+            a = math.sqrt(2 * g * h * (dr.epsilon - 1.0)) / omega / d
         else:
-            a = dr.get("amplitude_over_d") or dr.get("Gamma", 0.0) * g / omega ** 2 / scene["material"]["diameter"]
+            a = dr.amplitude_over_d or _or(dr.Gamma, 0.0) * g / omega ** 2 / d
         reach = start + 4 * a
         per = DEM_BYTES_PER_PARTICLE
     cells = area * (reach + 2.0)
@@ -124,8 +168,15 @@ def memory_bytes(scene, taps):
 
 
 def state_bytes(scene):
-    per = MC_STATE_BYTES_PER_PARTICLE if scene["model"] == "mc" else DEM_STATE_BYTES_PER_PARTICLE
-    return scene["n_particles"] * per
+    """Bytes of one saved state (checkpoint and final positions) of a scene (Scene or dict)."""
+    scene = as_scene(scene)
+    per = MC_STATE_BYTES_PER_PARTICLE if scene.model == "mc" else DEM_STATE_BYTES_PER_PARTICLE
+    return scene.n_particles * per
+
+
+def _or(value, default):
+    """A section's value, or `default` where the scene leaves it out (None)."""
+    return default if value is None else value
 
 
 def plan(config_path, db=None):
@@ -144,8 +195,9 @@ def plan(config_path, db=None):
         at_max, per_point = 0.0, {}
         source = "throughput model"
         first = set(sw.rounds()[0]) if sw.adaptive else None
-        for pattern, scene in sw.scenes.items():
-            kind = (scene["model"], scene["n_particles"])
+        for pattern, mapping in sw.scenes.items():
+            scene = as_scene(mapping)
+            kind = (scene.model, scene.n_particles)
             if kind not in rates:          # one catalog query per (model, N), not two per realization
                 rates[kind] = measured_seconds_per_tap(db, *kind)
             measured = rates[kind]
