@@ -219,10 +219,25 @@ def _pull(args):
     if cat.holds_run_file(args.out):
         raise scenes.SceneError(f"--out {args.out}: is a realization or segment file the catalog records; "
                                 "choose another output")
+    _only_an_export_replaced(args.out)
     ds = pull(cat, args.sweep, _where(args.where))
     write_atomic(ds, args.out, encoding=encoding(ds))
     dims = ", ".join(f"{k}={v}" for k, v in ds.sizes.items())
     print(f"{args.out}: {dims}")
+
+
+def _only_an_export_replaced(out):
+    """`pull` replaces an existing --out only when it is an ensemble cube (an earlier export):
+    any other file, a text file or a realization the catalog does not record, is kept."""
+    from pathlib import Path
+    from analysis.stats.ensemble import CUBE_TITLE
+    from analysis.store.reading import file_attributes
+    if not Path(out).exists():
+        return
+    attrs = file_attributes(out)
+    if attrs is None or attrs.get("title") != CUBE_TITLE:
+        raise scenes.SceneError(f"--out {out}: exists and is not an ensemble cube that pull wrote; "
+                                "refusing to replace it (choose another output or remove it)")
 
 
 def _plain_output(out, inputs):

@@ -189,6 +189,23 @@ def test_pull_never_writes_over_a_realization_the_catalog_records(capsys, tmp_pa
     assert rc == 0                              # an export of its own is made again
 
 
+def test_pull_replaces_only_an_export_of_its_own(capsys, tmp_path, realization_file):
+    """An existing --out that is not an ensemble cube pull wrote (a text file, a realization
+    the catalog does not record) is refused with exit 2 and left byte for byte as it was."""
+    import shutil
+    from analysis.store.catalog import sha256
+    catalogued_copy(tmp_path, realization_file, "r.nc")
+    notes = tmp_path / "notes.txt"
+    notes.write_text("x\n")
+    stray = tmp_path / "stray.nc"                       # a realization, but not in this catalog
+    shutil.copyfile(realization_file, stray)
+    for out in (notes, stray):
+        digest = sha256(out)
+        rc, err = cli(capsys, "pull", "--db", tmp_path / "catalog.sqlite", "--sweep", "s", "--out", out)
+        assert rc == 2 and "not an ensemble cube that pull wrote" in err and "Traceback" not in err, err
+        assert sha256(out) == digest
+
+
 def test_a_scene_the_machine_cannot_hold_is_refused_before_allocating(capsys, tmp_path, scene, monkeypatch):
     import psutil
     from collections import namedtuple

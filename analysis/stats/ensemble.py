@@ -19,6 +19,9 @@ from analysis.store.cf import units_attrs, units_of
 from analysis.store.reading import open_ensemble, read_series, status_of
 from analysis.store.realization import RealizationFormatError
 
+# the title of every ensemble cube, and so of every `taprelax pull` export
+CUBE_TITLE = "taprelax ensemble cube: per-tap variables of realizations over swept parameters and seeds"
+
 STEADY_SIGMA = 1e-3
 
 
@@ -44,7 +47,7 @@ def open_cube(files, points, keys=None):
     """files[i] is the realization at points[i] = {dim: value, ..., "seed": s}; keys maps a
     dim to its dotted scene key (gamma: tap.gamma), for its long name and units."""
     ds = open_ensemble(files, points, label=lambda ds, point: _name_points(ds, point, keys))
-    ds.attrs["title"] = "taprelax ensemble cube: per-tap variables of realizations over swept parameters and seeds"
+    ds.attrs["title"] = CUBE_TITLE
     return ds
 
 

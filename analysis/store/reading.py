@@ -6,6 +6,7 @@ these functions:
 
 - a bed, the sphere centres at one tap (`read_bed`, `bed_of`; the snapshots and
   the final positions: `snapshot_taps`, `snapshot_positions`, `final_positions`);
+- the global attributes of any netCDF file (`file_attributes`);
 - what it records: `first_tap`, `taps_done`, `last_tap`, `recorded_scene`, `recorded_seed`,
   `status_of`; the whole file, loaded (`read_dataset`);
 - per-tap variables of one file (`complete_per_tap`), the time series within taps
@@ -129,6 +130,26 @@ def last_tap(ds):
         The last tap (taps).
     """
     return int(ds["tap"].values[-1])
+
+
+def file_attributes(path):
+    """The global attributes of a netCDF file, without reading its variables.
+
+    Parameters
+    ----------
+    path : path
+        Any file.
+
+    Returns
+    -------
+    dict or None
+        The attributes; None when the file is not a netCDF file xarray can open.
+    """
+    try:
+        with xr.open_dataset(path) as ds:
+            return dict(ds.attrs)
+    except Exception:          # not netCDF (a text file, a truncated file): no attributes
+        return None
 
 
 def read_dataset(path):
