@@ -2,6 +2,8 @@
 the input (exit 2 for bad input, 1 for a failed run), never a traceback or a file outside
 the given output."""
 import os
+
+import pytest
 from pathlib import Path
 
 from hostile_helpers import (MC_TINY, alias_bomb, cli, realization_file, scene, snapshot,  # noqa: F401 (fixtures)
@@ -78,6 +80,20 @@ def test_resume_and_initial_path_on_foreign_or_truncated_files(capsys, tmp_path,
         assert rc == 2 and "initial.path" in err, err
     assert snapshot(tmp_path) == before
     assert not (tmp_path / "new.nc").exists()
+
+
+@pytest.mark.parametrize("attr", ["seed", "first_tap", "taps_done", "scene"])
+def test_a_realization_missing_an_attribute_is_refused_naming_it(capsys, tmp_path, scene, realization_file, attr):
+    """A realization file whose `seed`, `first_tap`, `taps_done` or `scene` attribute was
+    deleted is bad input (exit 2, the attribute named), never an internal error."""
+    import netCDF4
+    import shutil
+    out = tmp_path / "r.nc"
+    shutil.copyfile(realization_file, out)
+    with netCDF4.Dataset(out, "a") as nc:
+        nc.delncattr(attr)
+    rc, err = cli(capsys, "simulate", scene, "--taps", "1", "--out", out, "--resume")
+    assert rc == 2 and f"no {attr} attribute" in err and "internal error" not in err, err
 
 
 def test_an_existing_realization_of_another_scene_is_not_overwritten(capsys, tmp_path, realization_file):

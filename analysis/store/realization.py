@@ -331,6 +331,10 @@ def open_realization(path):
     return ds
 
 
+# the global attributes every realization file and part records, which reading them relies on
+REQUIRED_ATTRS = ("scene", "seed", "first_tap", "taps_done", "taps_requested", "status")
+
+
 def check_format(ds, path):
     """Refuse a dataset that is not a realization of this format.
 
@@ -344,10 +348,12 @@ def check_format(ds, path):
     Raises
     ------
     RealizationFormatError
-        Without the `scene` or `taps_done` attribute, or of another format version.
+        Without one of the attributes every realization records (REQUIRED_ATTRS), naming
+        the first missing one, or of another format version.
     """
-    if "scene" not in ds.attrs or "taps_done" not in ds.attrs:
-        raise RealizationFormatError(f"{path} is not a taprelax realization file (no scene attribute)")
+    missing = [name for name in REQUIRED_ATTRS if name not in ds.attrs]
+    if missing:
+        raise RealizationFormatError(f"{path} is not a taprelax realization file (no {missing[0]} attribute)")
     version = int(ds.attrs.get("format_version", 1))
     if version != FORMAT_VERSION:
         raise RealizationFormatError(
