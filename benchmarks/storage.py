@@ -30,6 +30,7 @@ import numpy as np
 sys.path.append(str(Path(__file__).resolve().parent.parent))      # the repo as a fallback: PYTHONPATH (benchmarks/ab.py) wins
 
 from analysis.store import realization as R          # noqa: E402
+from analysis.store.profiles import profile_schedule  # noqa: E402
 from analysis.config.scene import load                # noqa: E402
 from analysis.config.build import observation_params  # noqa: E402
 from simcore.observables import MAX_CONTACTS      # noqa: E402
@@ -68,7 +69,7 @@ def main():
     scene["taps"] = args.taps
     obs = observation_params(scene)
     bins = len(obs.bin_centres)
-    kept = R.profile_schedule(scene)
+    kept = profile_schedule(scene)
     rng = np.random.default_rng(0)
     positions = rng.random((scene["n_particles"], 3)) * [12.0, 22.0, 12.0]
     marks = [m for m in (100, 1_000, 10_000, 100_000) if m <= args.taps]

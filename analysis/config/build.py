@@ -133,6 +133,7 @@ def initial_bed(scene):
         conversion did, including its change of the bulk solids fraction nu (by the
         consuming scene's observation rule)."""
     import yaml
+    from analysis.store import reading
     from analysis.store.catalog import sha256
     from simcore.observables import observe
     from simcore.packings import push_apart
@@ -141,7 +142,7 @@ def initial_bed(scene):
     path, n = ini.path, scene.n_particles
     pos, attrs, tap = _read_bed(path, n, "last" if ini.tap is None else ini.tap)
     try:
-        source_scene = yaml.safe_load(attrs.get("scene", "")) or {}
+        source_scene = reading.recorded_scene(attrs)
     except yaml.YAMLError:
         source_scene = {}
     model = str(attrs.get("model", source_scene.get("model", "unknown")))

@@ -5,13 +5,7 @@ key a scene does not give is None.  `analysis.config.scene.Scene` is built from 
 """
 from dataclasses import dataclass
 
-
-@dataclass(frozen=True)
-class ProfileSchedule:
-    """observe.profiles: which taps keep their profiles (tap numbers)."""
-    every_tap_until: int = None
-    per_decade: int = None
-    taps: tuple = ()
+from analysis.store.profiles import ProfileSchedule     # observe.profiles: the rule itself
 
 
 @dataclass(frozen=True)

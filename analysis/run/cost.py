@@ -105,7 +105,6 @@ def realization_bytes(scene, taps):
     -------
     int
         Bytes, uncompressed."""
-    from analysis.store.profiles import profile_schedule
     scene = as_scene(scene)
     n = scene.n_particles
     bins = int(math.ceil(profile_top(scene) / scene.observe.bin_width))
@@ -114,7 +113,7 @@ def realization_bytes(scene, taps):
         dr = scene.drive
         span = (dr.duration or 0.0) + max(dr.relax_time, dr.relax_max) + 0.5 / dr.frequency
         per_tap += 2 * 8 * int(span / scene.record.series_interval + 2)
-    profiles = profile_schedule(scene.mapping).count_up_to(taps) * (2 * bins + 16) * 4
+    profiles = scene.observe.profiles.count_up_to(taps) * (2 * bins + 16) * 4
     snapshots = len([t for t in scene.observe.snapshots if t <= taps]) * n * 3 * 8
     return (taps + 1) * per_tap + profiles + snapshots + state_bytes(scene)
 

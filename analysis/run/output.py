@@ -121,8 +121,9 @@ def not_of_scene(out, scene, seed, taps):
     problem = mismatch(ds, scene, seed)       # not a realization, another seed's or another scene's
     if problem:
         return problem
-    if reading.taps_done(ds) > taps:
-        return f"holds taps up to {reading.taps_done(ds)}, more than this run's {taps}"
+    done = reading.taps_done(ds)
+    if done > taps:
+        return f"holds taps up to {done}, more than this run's {taps}"
     return None
 
 

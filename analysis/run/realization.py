@@ -85,7 +85,7 @@ class Realization:
                 raise
             raise SceneError(str(exc)) from None
         self.obs = observation_params(scene)
-        self.kept_profile = realization.profile_schedule(scene.mapping)
+        self.kept_profile = scene.observe.profiles
         self.wanted_snapshots = set(scene.observe.snapshots)
         self.chain = []            # parts of earlier runs holding taps first_tap .. run_from - 1
         self.written = []          # parts this run saved (its records stay in memory too)
@@ -149,20 +149,23 @@ class Realization:
         print(f"taprelax: ran taps {k0}..{self.first_tap - 1} again from "
               f"{earlier if earlier is not None else 'the start'}", file=sys.stderr)
 
-    def restore_state(self, path):
+    def restore_state(self, ds, path):
         """Start from the state at the end of the segment before this one.
 
         Parameters
         ----------
+        ds : xarray.Dataset
+            That segment, as opened by analysis.store.realization: a part of this
+            realization ending at tap first_tap - 1; anything else is a SceneError
+            naming --start-from.
         path : str or Path
-            A part of this realization ending at tap first_tap - 1; anything else is a
-            SceneError naming --start-from."""
-        ds = realization.open_realization(path)
+            Its file, for the message."""
         problem = mismatch(ds, self.scene, self.seed)
         if problem:
             raise SceneError(f"--start-from: {path} {problem}")
-        if reading.taps_done(ds) != self.first_tap - 1:
-            raise SceneError(f"--start-from: {path} ends at tap {reading.taps_done(ds)}, "
+        done = reading.taps_done(ds)
+        if done != self.first_tap - 1:
+            raise SceneError(f"--start-from: {path} ends at tap {done}, "
                              f"this part starts at tap {self.first_tap}")
         self.sim.restore(realization.state_of(ds))
 
@@ -348,7 +351,7 @@ def simulate(scene, seed, taps, out, *, resume=False, segment=WHOLE, checkpoint_
     if chain:
         r.continue_from(chain)
     elif upstream is not None:
-        r.restore_state(start_from)
+        r.restore_state(upstream, start_from)
     try:
         if start_from is not None and upstream is None and not chain:
             r.catch_up(earlier)

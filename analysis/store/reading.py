@@ -146,8 +146,7 @@ def file_attributes(path):
         The attributes; None when the file is not a netCDF file xarray can open.
     """
     try:
-        with xr.open_dataset(path) as ds:
-            return dict(ds.attrs)
+        return _attrs_of(path)
     except Exception:          # not netCDF (a text file, a truncated file): no attributes
         return None
 

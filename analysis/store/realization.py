@@ -37,7 +37,6 @@ import yaml
 
 from analysis.store import cf
 from analysis.store.files import write_atomic
-from analysis.store.profiles import profile_schedule  # noqa: F401  (the runner's schedule of profile taps)
 from analysis.store.provenance import code_version, library_versions
 from simcore.observables import MAX_CONTACTS
 
