@@ -408,6 +408,9 @@ def main(argv=None):
     p.set_defaults(func=_plan)
     args = parser.parse_args(argv)     # a malformed command line: argparse's usage line, exit 2
     try:
+        if getattr(args, "out", None):
+            from analysis.store.files import written_path
+            args.out = written_path(args.out)     # every check sees the file the write will reach
         args.func(args)
     except _configuration_errors() as exc:
         _say("error", exc)

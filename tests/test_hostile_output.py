@@ -22,6 +22,30 @@ def test_a_second_run_on_the_same_output_fails_at_once(capsys, tmp_path, scene):
     assert not list(tmp_path.glob(".r.nc*"))
 
 
+def test_an_output_through_a_missing_folder_and_dotdot_is_checked_as_the_file_it_reaches(
+        capsys, tmp_path, scene):
+    """`new/../r.nc`: the write makes `new`, then lands on `r.nc`; so the checks look at
+    `r.nc`.  Another seed's realization, a text file and a catalogued realization stay
+    byte for byte; `new` is not even made."""
+    from analysis.store.catalog import sha256
+    r = tmp_path / "r.nc"
+    assert cli(capsys, "simulate", scene, "--taps", "0", "--seed", "1", "--out", r)[0] == 0
+    notes = tmp_path / "notes.txt"
+    notes.write_text("x\n")
+    digests = {f: sha256(f) for f in (r, notes)}
+    through = tmp_path / "new" / ".."
+    rc, err = cli(capsys, "simulate", scene, "--taps", "0", "--seed", "2", "--out", through / "r.nc")
+    assert rc == 2 and "seed 1, not 2" in err, err
+    rc, err = cli(capsys, "combine", r, "--out", through / "notes.txt")
+    assert rc == 2 and "refusing to overwrite" in err, err
+    rc, err = cli(capsys, "pull", "--db", tmp_path / "none.sqlite", "--sweep", "s", "--out", through / "notes.txt")
+    assert rc == 2
+    assert {f: sha256(f) for f in digests} == digests
+    assert not (tmp_path / "new").exists()
+    rc, _ = cli(capsys, "simulate", scene, "--taps", "0", "--seed", "2", "--out", tmp_path / "new" / ".." / "s.nc")
+    assert rc == 0 and (tmp_path / "s.nc").is_file()          # a new file: written where it points
+
+
 def test_an_unwritable_output_folder_or_attribute_is_refused_before_simulating(capsys, tmp_path, scene, monkeypatch):
     from analysis.run.realization import Realization
     from analysis.store import realization

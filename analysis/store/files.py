@@ -147,6 +147,36 @@ def set_aside(path, why):
     return new
 
 
+def written_path(path):
+    """The file a write to `path` reaches.
+
+    A write (`atomic`) makes the missing folders of its path first, so a `..` after a
+    missing folder climbs back out of the folder the write makes: `new/../r.nc` is the
+    existing `r.nc`, which every check of an output must see before the write.
+
+    Parameters
+    ----------
+    path : str or Path
+        An output as given.
+
+    Returns
+    -------
+    str or Path
+        `path` itself when its folder exists (the filesystem then resolves it as the
+        write will); else the path with its existing folders resolved and the `..` of
+        its missing ones taken out.
+    """
+    p = Path(path)
+    if p.parent.exists():
+        return path
+    parts = p.parts
+    k = len(parts) - 1
+    while k > 0 and not Path(*parts[:k]).exists():
+        k -= 1
+    base = os.path.realpath(Path(*parts[:k])) if k else os.getcwd()
+    return Path(os.path.normpath(os.path.join(base, *parts[k:])))
+
+
 def write_atomic(ds, path, encoding=None):
     """Write an xarray Dataset as a CF-1.8 netCDF4 file, atomically.
 
