@@ -16,7 +16,7 @@ import pandas as pd
 import xarray as xr
 
 from analysis.store.cf import units_attrs, units_of
-from analysis.store.reading import open_ensemble, read_series, status_of
+from analysis.store.reading import EnsembleError, open_ensemble, read_series, status_of
 from analysis.store.realization import RealizationFormatError
 
 # the title of every ensemble cube, and so of every `taprelax pull` export
@@ -43,10 +43,13 @@ def finished(files, table):
     return [files[k] for k in keep], table.iloc[keep].reset_index(drop=True), missing
 
 
-def open_cube(files, points, keys=None):
+def open_cube(files, points, keys=None, with_profiles=True):
     """files[i] is the realization at points[i] = {dim: value, ..., "seed": s}; keys maps a
-    dim to its dotted scene key (gamma: tap.gamma), for its long name and units."""
-    ds = open_ensemble(files, points, label=lambda ds, point: _name_points(ds, point, keys))
+    dim to its dotted scene key (gamma: tap.gamma), for its long name and units;
+    with_profiles as in analysis.store.reading.open_ensemble (EnsembleError: files that
+    cannot be stacked)."""
+    ds = open_ensemble(files, points, label=lambda ds, point: _name_points(ds, point, keys),
+                       with_profiles=with_profiles)
     ds.attrs["title"] = CUBE_TITLE
     return ds
 
@@ -102,9 +105,9 @@ def point_label(point, names=None):
                      for k, v in point.items())
 
 
-def cube(files, params: pd.DataFrame, keys=None):
+def cube(files, params: pd.DataFrame, keys=None, with_profiles=True):
     """open_cube with the points given as a table (one row per file, columns = dims)."""
-    return open_cube(files, records(params), keys)
+    return open_cube(files, records(params), keys, with_profiles)
 
 
 def initial_state(ds):
@@ -177,4 +180,8 @@ def pull(catalog, sweep, where=None):
         point["seed"] = int(seed)
         points.append(point)
         keys.update({c: k for k, c in columns.items()})
-    return open_cube(list(df["path"]), points, keys).load()
+    try:
+        return open_cube(list(df["path"]), points, keys).load()
+    except EnsembleError as exc:
+        raise CatalogError(f"sweep '{sweep}': its realizations cannot be stacked into one cube: {exc} "
+                           "(pull them in parts with --where)") from exc

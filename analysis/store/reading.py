@@ -10,8 +10,8 @@ these functions:
 - what it records: `first_tap`, `taps_done`, `last_tap`, `recorded_scene`, `recorded_seed`,
   `status_of`; the whole file, loaded (`read_dataset`);
 - per-tap variables of one file (`complete_per_tap`), the time series within taps
-  (`read_series`), and the per-tap variables of many files as one lazily opened
-  ensemble (`open_ensemble`).
+  (`read_series`), the profile bins (`profile_bins`), and the per-tap variables of
+  many files as one lazily opened ensemble (`open_ensemble`).
 
 Positions are in sphere diameters d, y above the floor.  A "source" is the path of
 a realization file or a dataset read from one.
@@ -24,6 +24,7 @@ import numpy as np
 import xarray as xr
 import yaml
 
+from analysis.store.profiles import ProfileBinsError, common_bins
 from analysis.store.realization import CHECKPOINT_PREFIX, FORMAT_VERSION, open_realization
 
 PARTICLE_DATA = ("position", "snapshot_position")   # per-particle variables: not per tap
@@ -430,13 +431,69 @@ def per_tap_only(ds):
     return ds.drop_vars(SERIES, errors="ignore").drop_dims("sample", errors="ignore")
 
 
-def open_ensemble(files, points, label=None):
+class EnsembleError(ValueError):
+    """Realization files whose per-tap variables cannot be stacked into one ensemble."""
+
+
+def profile_bins(path):
+    """The centres of a realization file's profile bins.
+
+    Parameters
+    ----------
+    path : path
+        A realization file.
+
+    Returns
+    -------
+    numpy.ndarray
+        The `y` coordinate, in d above the floor; empty when the file keeps no profiles.
+    """
+    with xr.open_dataset(path) as ds:
+        return np.asarray(ds["y"].values) if "y" in ds.coords else np.zeros(0)
+
+
+def _on_bins(ds, union, start):
+    """ds with its profiles over `y` on the bins `union`, its own from index `start`, NaN elsewhere."""
+    ds = ds.pad(y=(start, union.size - start - ds.sizes["y"]))
+    return ds.assign_coords(y=ds["y"].copy(data=union))
+
+
+def _stacking_bins(files, with_profiles):
+    """(union, starts, drop): the common bins of the files' profiles and where each file's
+    bins start in them (None, None when all files have the same bins), and whether the
+    profiles are left out (bins not aligned, and with_profiles false)."""
+    grids = [profile_bins(f) for f in files]
+    if all(np.array_equal(g, grids[0]) for g in grids):
+        return None, None, False
+    try:
+        union, starts = common_bins(grids, [str(f) for f in files])
+    except ProfileBinsError as exc:
+        if with_profiles:
+            raise EnsembleError(str(exc)) from exc
+        return None, None, True
+    return union, starts, False
+
+
+def _check_stacked(ds, file_dims, keys):
+    """Raise EnsembleError when a stacked variable has a dimension that is neither its own in
+    the files nor a point key (realizations that did not line up)."""
+    for v in ds.data_vars:
+        extra = [d for d in ds[v].dims if d not in file_dims.get(v, ()) and d not in keys]
+        if extra:
+            raise EnsembleError(f"the realizations do not line up: stacking them gives {v} the dimension(s) "
+                                f"{', '.join(extra)}, which its files do not have")
+
+
+def open_ensemble(files, points, label=None, with_profiles=True):
     """The per-tap variables of many realization files as one dataset, opened lazily.
 
     Each realization gets a dimension of length one for every key of its point, so
     the files combine by their coordinates into arrays over (point keys..., tap),
-    padded with NaN where a realization has fewer taps.  Only the attributes
-    model, n_particles and code_version are kept, and only where all files agree.
+    padded with NaN where a realization has fewer taps.  Profiles of beds of
+    different sizes, whose bins are aligned but differ in number, are put on the
+    union of their bins (`analysis.store.profiles.common_bins`), padded with NaN where
+    a bed's bins do not reach.  Only the attributes model, n_particles and
+    code_version are kept, and only where all files agree.
 
     Parameters
     ----------
@@ -447,6 +504,9 @@ def open_ensemble(files, points, label=None):
     label : callable, optional
         label(ds, point) -> ds, applied to each realization's dataset after its point's
         dimensions are added (to give them long names and units).
+    with_profiles : bool
+        Whether the profiles over `y` (nu_profile, n_bar) are needed: when false, files
+        whose bins are not aligned are stacked without them instead of refused.
 
     Returns
     -------
@@ -457,18 +517,32 @@ def open_ensemble(files, points, label=None):
     ------
     ValueError
         When a file is listed twice.
+    EnsembleError
+        When the files' profile bins are not aligned (other widths or origins) and the
+        profiles are needed, or when the stacked variables would gain a dimension their
+        files do not have.
     """
-    by_path = {str(Path(f).resolve()): p for f, p in zip(files, points)}
+    by_path = {str(Path(f).resolve()): i for i, f in enumerate(files)}
     if len(by_path) != len(files):
         raise ValueError("the same realization file is listed twice")
+    union, starts, drop_profiles = _stacking_bins(files, with_profiles)
+    file_dims = {}
 
     def preprocess(ds):
-        point = by_path[str(Path(ds.encoding["source"]).resolve())]
+        i = by_path[str(Path(ds.encoding["source"]).resolve())]
         ds = per_tap_only(ds)
+        if drop_profiles:
+            ds = ds.drop_vars([v for v in ds.data_vars if "y" in ds[v].dims]).drop_dims("y", errors="ignore")
+        elif union is not None and "y" in ds.dims:
+            ds = _on_bins(ds, union, starts[i])
+        for v in ds.data_vars:
+            file_dims.setdefault(v, ds[v].dims)
         ds.attrs = {k: v for k, v in ds.attrs.items() if k in ENSEMBLE_ATTRS}
-        ds = ds.expand_dims({k: [v] for k, v in point.items()})
-        return label(ds, point) if label else ds
+        ds = ds.expand_dims({key: [v] for key, v in points[i].items()})
+        return label(ds, points[i]) if label else ds
 
-    return xr.open_mfdataset([str(f) for f in files], preprocess=preprocess, combine="by_coords",
-                             join="outer", combine_attrs="drop_conflicts", engine="netcdf4",
-                             data_vars="all", coords="minimal", compat="override")
+    ds = xr.open_mfdataset([str(f) for f in files], preprocess=preprocess, combine="by_coords",
+                           join="outer", combine_attrs="drop_conflicts", engine="netcdf4",
+                           data_vars="all", coords="minimal", compat="override")
+    _check_stacked(ds, file_dims, {key for p in points for key in p})
+    return ds

@@ -18,7 +18,7 @@ files, table, missing = finished(files, table)
 analyses = snakemake.params.analyses
 keys = snakemake.params.scene_keys       # column -> dotted scene key, for the coordinates' names and units
 series = series_cube(files, records(table), keys) if "nu_vs_time" in analyses else None
-ens = ensemble_dataset(cube(files, table, keys).load(), analyses, series)
+ens = ensemble_dataset(cube(files, table, keys, with_profiles="profiles" in analyses).load(), analyses, series)
 ens.attrs["sweep"] = snakemake.wildcards.sweep
 if points is not None:
     from analysis.stats.adaptive import point_variables
