@@ -143,6 +143,15 @@ def test_every_analysis_of_a_size_sweep_has_the_size_as_a_point(beds, tmp_path, 
         assert (tmp_path / f"{kind}.png").stat().st_size > 0
 
 
+def test_a_maximum_of_nu_inf_against_the_bed_size_is_no_critical_intensity(beds):
+    names = ("n60_0", "n72_0", "n96_0")
+    files = [beds[n][0] for n in names]
+    points = [{"n_particles": n, "seed": 0} for n in (60, 72, 96)]
+    ds = product("fits", ensemble_dataset(open_cube(files, points).load(), ["fits"]), ["n_particles"])
+    assert ds.sizes["n_particles"] == 3 and "nu_inf" in ds
+    assert not [a for a in ds.attrs if a.startswith(("critical_intensity", "densest_after_last_tap"))], ds.attrs
+
+
 def test_pull_of_a_size_sweep_exports_a_cube_without_the_bins_on_its_per_tap_variables(capsys, tmp_path, beds):
     db = catalogued(tmp_path, beds, ["n72_0", "n72_1", "n96_0", "n96_1"], ["n_particles"])
     out = tmp_path / "pulled.nc"

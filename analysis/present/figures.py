@@ -16,8 +16,9 @@ from analysis.store.files import atomic  # noqa: E402
 SYMBOLS = {"gamma": "γ", "Gamma": "Γ", "lam": "λ", "match_gamma": "γ (matched)", "friction": "μ",
            "frequency": "f", "amplitude_over_d": "a/d", "restitution": "e", "n_particles": "N", "point": "",
            "epsilon": "ε", "duration": "tap duration τ", "omega": "ω", "amplitude": "A",
-           "height_before": "h before the tap", "lift_energy": "ΔU / (N m g d)"}
-UNITS = {"frequency": " (Hz)", "duration": " (s)", "omega": " (rad/s)", "amplitude": " (m)", "height_before": " (d)"}
+           "height_before": "h before the tap", "lift_energy": "ΔU / (N m g d)", "lx": "Lx", "lz": "Lz"}
+UNITS = {"frequency": " (Hz)", "duration": " (s)", "omega": " (rad/s)", "amplitude": " (m)", "height_before": " (d)",
+         "lx": " (d)", "lz": " (d)"}
 
 
 def _axis_label(ds, name):

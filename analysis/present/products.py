@@ -114,8 +114,9 @@ def product_fits(ens, swept, n_final=None, abscissa=None, **_):
     ds.attrs = {"title": "KWW and inverse-log fits of <nu>(n); nu_inf against intensity",
                 "intensity_dim": dim, "n_final": n_final, "model": ens.attrs.get("model", "")}
     ds = _with_abscissa(ds, ens, swept or [dim], abscissa if swept else None)
-    if ds.sizes.get(dim, 0) >= 3 and dim in swept and not [d for d in swept if d != dim]:
-        # with other swept parameters (e.g. initial.state) the figure shows one series each
+    if ds.sizes.get(dim, 0) >= 3 and dim in swept and not [d for d in swept if d != dim] and dim not in I.BED_SIZE:
+        # with other swept parameters (e.g. initial.state) the figure shows one series each;
+        # against a bed size a maximum of nu_inf is no critical intensity
         x = ds[ds.attrs["abscissa"]].values
         ok = ds["reliable"].values.astype(bool)      # only steady states and identifiable fits
         crit = I.critical_intensity(x[ok], ds["nu_inf"].values[ok], ds["nu_inf_err"].values[ok])

@@ -16,6 +16,9 @@ import xarray as xr
 from analysis.stats.ensemble import initial_state, standard_error
 from analysis.store.realization import INTENSITY_VARIABLES
 
+# swept dimensions that set the bed's size (finite-size sweeps), not the intensity of its taps
+BED_SIZE = ("n_particles", "lx", "lz")
+
 
 def abscissa(ens: xr.Dataset, name, dims):
     """The intensity `name` of every swept point, as a DataArray over the swept `dims`.
