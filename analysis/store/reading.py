@@ -20,6 +20,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+import netCDF4
 import numpy as np
 import xarray as xr
 import yaml
@@ -447,9 +448,18 @@ def profile_bins(path):
     -------
     numpy.ndarray
         The `y` coordinate, in d above the floor; empty when the file keeps no profiles.
+
+    Raises
+    ------
+    OSError
+        When the file is not a readable netCDF file.
     """
-    with xr.open_dataset(path) as ds:
-        return np.asarray(ds["y"].values) if "y" in ds.coords else np.zeros(0)
+    with netCDF4.Dataset(path) as nc:      # the one variable, without decoding the whole file
+        if "y" not in nc.variables:
+            return np.zeros(0)
+        y = nc.variables["y"]
+        y.set_auto_mask(False)
+        return np.asarray(y[:], dtype=np.float64)
 
 
 def _on_bins(ds, union, start):
