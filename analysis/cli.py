@@ -24,7 +24,8 @@ def _segment_of(args):
     return Segment(first_tap=getattr(args, "first_tap", 0), start_from=getattr(args, "start_from", None),
                    supersede=tuple(getattr(args, "supersede", ())),
                    supersede_older=getattr(args, "supersede_older", False),
-                   record_failure=getattr(args, "record_failure", False))
+                   record_failure=getattr(args, "record_failure", False),
+                   realization_taps=getattr(args, "realization_taps", None))
 
 
 def _catalog_entry_of(args):
@@ -53,6 +54,8 @@ def _simulate(args):
         raise scenes.SceneError(f"--seed must be at most 2^63 - 1 = {SEED_MAX} (stored as a netCDF int64), got {seed}")
     if taps > TAPS_MAX:
         raise scenes.SceneError(f"--taps must be at most {TAPS_MAX}, got {taps}")
+    if segment.realization_taps is not None and segment.realization_taps < taps:
+        raise scenes.SceneError(f"--realization-taps ({segment.realization_taps}) must be at least --taps ({taps})")
     if not 0 <= segment.first_tap <= taps:
         raise scenes.SceneError(f"--first-tap must be between 0 and --taps ({taps}), got {segment.first_tap}")
     if not args.checkpoint_seconds >= 0:       # NaN too: it would never save progress

@@ -189,25 +189,25 @@ def test_f_200_hz_tap_is_resolved_and_barely_moves_the_bed():
 
 @pytest.mark.parametrize("n", [1, 2])
 def test_mc_one_and_two_spheres_run_and_report_the_global_solids_fraction(tmp_path, n):
-    rc, out = run_cli(tmp_path, MC_TINY, f"n_particles={n}")
+    # observe.margin = 0: the bulk region is the monolayer [0, 1 d] (with a margin none is left)
+    rc, out = run_cli(tmp_path, MC_TINY, f"n_particles={n}", "observe.margin=0")
     assert rc == 0
     with xr.open_dataset(out) as ds:
         assert ds.attrs["status"] == "complete" and (ds["mc_budget_hit"].values == 0).all()
         y = ds["position"].values[:, 1]
         assert y.min() >= 0.5 and y.max() < 0.5 + 1e-3          # on the floor (after a settle)
-        assert np.isfinite(ds["nu_global"]).all() and np.isnan(ds["nu"].values[0])
+        assert np.isfinite(ds["nu_global"]).all() and np.isfinite(ds["nu"]).all()
 
 
 @pytest.mark.parametrize("n", [1, 2])
-def test_mc_one_and_two_spheres_report_no_bulk_solids_fraction(tmp_path, n):
+def test_mc_one_and_two_spheres_with_a_margin_are_refused_for_want_of_a_bulk_region(tmp_path, n):
     rc, out = run_cli(tmp_path, MC_TINY, f"n_particles={n}")
-    with xr.open_dataset(out) as ds:
-        assert np.isnan(ds["nu"]).all()
+    assert rc == 2 and not out.exists()
 
 
 @pytest.mark.parametrize("n", [1, 2])
 def test_dem_one_and_two_spheres_pour_and_tap_onto_the_floor(tmp_path, n):
-    rc, out = run_cli(tmp_path, DEM_SMALL, f"n_particles={n}", "box={lx: 4.0, lz: 4.0}",
+    rc, out = run_cli(tmp_path, DEM_SMALL, f"n_particles={n}", "box={lx: 4.0, lz: 4.0}", "observe.margin=0",
                       "drive.relax_time=2.0", "drive.relax_max=2.0")   # a lone sphere bounces ~1 s
     assert rc == 0
     with xr.open_dataset(out) as ds:
@@ -227,7 +227,7 @@ def test_a_poured_bed_of_24_spheres_on_a_4x4_floor():
 # --- beds touching the floor, overlaps ------------------------------------------
 
 def test_mc_crystal_exactly_on_the_floor_taps(tmp_path):
-    rc, out = run_cli(tmp_path, MC_TINY, "n_particles=32", "initial.state=crystal")
+    rc, out = run_cli(tmp_path, MC_TINY, "n_particles=32", "initial.state=crystal", "observe.margin=0")
     assert rc == 0
     with xr.open_dataset(out) as ds:
         assert ds["nu_global"].values[0] == pytest.approx(32 * math.pi / 6 / (16 * (0.5 + 1 / math.sqrt(2) + 0.5)))
@@ -247,7 +247,8 @@ def test_dem_spheres_exactly_touching_the_floor_sink_to_the_static_overlap():
 
 
 def _mc_file_with_positions(tmp_path, pos):
-    rc, base = run_cli(tmp_path, MC_TINY, f"n_particles={len(pos)}", "initial.state=crystal", taps=0, name="base.nc")
+    rc, base = run_cli(tmp_path, MC_TINY, f"n_particles={len(pos)}", "initial.state=crystal", "observe.margin=0",
+                       taps=0, name="base.nc")
     assert rc == 0
     with xr.open_dataset(base) as ds:
         ds = ds.load()
@@ -261,7 +262,8 @@ def test_mc_overlapping_start_is_refused_and_nothing_is_written(tmp_path, capsys
     pos = fcc_crystal(4, 4, 2)
     pos[1, 0] = pos[0, 0] + 0.5                     # two centres 0.5 d apart
     path = _mc_file_with_positions(tmp_path, pos)
-    rc, out = run_cli(tmp_path, MC_TINY, "n_particles=32", "initial.state=file", f"initial.path={path}")
+    rc, out = run_cli(tmp_path, MC_TINY, "n_particles=32", "observe.margin=0", "initial.state=file",
+                    f"initial.path={path}")
     err = capsys.readouterr().err
     assert rc != 0 and "overlapping spheres" in err and ">= 1" in err
     assert not out.exists() and not Path(str(out) + ".partial.nc").exists()
@@ -271,7 +273,8 @@ def test_mc_overlapping_start_is_a_scene_error_naming_initial_path(tmp_path, cap
     pos = fcc_crystal(4, 4, 2)
     pos[1, 0] = pos[0, 0] + 0.5
     path = _mc_file_with_positions(tmp_path, pos)
-    rc, _ = run_cli(tmp_path, MC_TINY, "n_particles=32", "initial.state=file", f"initial.path={path}")
+    rc, _ = run_cli(tmp_path, MC_TINY, "n_particles=32", "observe.margin=0", "initial.state=file",
+                    f"initial.path={path}")
     assert rc == 2 and "initial.path" in capsys.readouterr().err
 
 

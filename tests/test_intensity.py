@@ -101,7 +101,7 @@ def test_the_mc_lift_energy_is_gamma_for_a_lift_and_follows_the_bed_for_a_dilati
 
 
 def test_mc_taps_record_their_lift_energy_and_match_gamma_holds_only_on_the_initial_bed():
-    over = ["initial.state=crystal", "n_particles=32", "settle.max_steps_per_particle=3000"]
+    over = ["initial.state=crystal", "n_particles=32", "observe.margin=0", "settle.max_steps_per_particle=3000"]
     lift = build_mc(load(MC_TINY, over))
     lift.prepare(np.random.default_rng(0))
     assert lift.tap(1, np.random.default_rng(1))["mc_lift_energy"] == pytest.approx(0.25, rel=1e-12)

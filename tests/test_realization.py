@@ -106,7 +106,7 @@ def test_defaults_are_filled_and_reference_scene_is_valid():
     sc = load(ROOT / "config" / "scenes" / "mc_reference.yaml")
     assert sc["n_particles"] == 3456 and sc["tap"] == {"mode": "lift", "gamma": 0.25}
     assert sc["settle"]["check_interval"] == 1_000_000 and sc["settle"]["tolerance"] == 1e-3
-    small = validate({"model": "mc", "n_particles": 10, "tap": {"gamma": 0.1}})
+    small = validate({"model": "mc", "n_particles": 1000, "tap": {"gamma": 0.1}})
     assert small["settle"]["beta"] == np.inf and small["box"] == {"lx": 12.0, "lz": 12.0}
 
 

@@ -100,8 +100,12 @@ def _read_bed(path, n, tap="last"):
         raise SceneError(f"initial.path: {path} is not a readable realization file ({type(exc).__name__}: "
                          f"{str(exc)[:200]})") from None
     pos, attrs = bed.positions, bed.attrs
-    if pos.ndim != 2 or pos.shape != (n, 3):
-        raise SceneError(f"initial.path: {path} holds {pos.shape[0]} spheres, the scene asks for {n}")
+    problem = _count_problem(pos, n)
+    if problem:
+        raise SceneError(f"initial.path: {path} {problem}")
+    problem = _recorded_data_problem(path)
+    if problem:
+        raise SceneError(f"initial.path: {path} {problem}")
     if attrs.get("status") == "failed":
         raise SceneError(f"initial.path: {path} holds a failed run ({attrs.get('reason', 'no reason recorded')})")
     return pos, attrs, bed.tap
@@ -151,8 +155,9 @@ def initial_bed(scene):
     if box and (float(box.get("lx", lx)) != lx or float(box.get("lz", lz)) != lz):
         raise SceneError(f"initial.path: {path} is a bed on a {box.get('lx')} d x {box.get('lz')} d floor, "
                          f"this scene's box is {lx} d x {lz} d")
-    if not np.all(np.isfinite(pos)):
-        raise SceneError(f"initial.path: {path} holds positions that are not finite numbers")
+    problem = _finite_problem(pos)
+    if problem:
+        raise SceneError(f"initial.path: {path} {problem}")
     source = {"file": str(path), "sha256": sha256(path), "tap": int(tap), "model": model,
               "conversion": "none"}
     if ini.from_sweep:
@@ -288,10 +293,9 @@ def build_mc(scene, bed=None) -> mc.MCSimulation:
     positions = None
     if ini.state == "file":
         positions = initial_bed(scene)[0] if bed is None else bed
-        dmin, ymin = mc.overlap_report(np.array(positions), scene.box.lx, scene.box.lz)
-        if dmin < 1.0 - 1e-9 or ymin < 0.5 - 1e-9:
-            raise SceneError(f"initial.path: {ini.path} has overlapping spheres (closest centres "
-                             f"{dmin:.6f} d, lowest centre {ymin:.6f} d; hard spheres need >= 1 d and >= 0.5 d)")
+        problem = _hard_sphere_problem(positions, scene) or _settle_reach_problem(positions, scene)
+        if problem:
+            raise SceneError(f"initial.path: {ini.path} {problem}")
     return mc.MCSimulation(
         n=scene.n_particles, obs=observation_params(scene), settle=settle,
         tap=mc.TapParams(mode=tap.mode, gamma=tap.gamma, lam=tap.lam, match_gamma=tap.match_gamma),
@@ -383,4 +387,156 @@ def build_dem(scene, bed=None) -> DEMSimulation:
     positions = None
     if params.initial == "given":
         positions = initial_bed(scene)[0] if bed is None else bed
+        problem = _floor_problem(positions, scene)
+        if problem:
+            raise SceneError(f"initial.path: {scene.initial.path} {problem}")
     return DEMSimulation(params, positions_in_d=positions, observation=observation_params(scene))
+
+
+# --- the checks of a bed and of a saved state --------------------------------
+# Each gives the reason, worded to follow the file's name, or None.
+
+def _count_problem(pos, n):
+    if pos.ndim != 2 or pos.shape != (n, 3):
+        count = pos.shape[0] if pos.ndim == 2 and pos.shape[1:] == (3,) else f"an array of shape {pos.shape}, not"
+        return f"holds {count} spheres, the scene asks for {n}"
+    return None
+
+
+def _finite_problem(pos):
+    if not np.all(np.isfinite(pos)):
+        return "holds positions that are not finite numbers"
+    return None
+
+
+def _wrapped(pos, scene):
+    """A copy of the centres (in d) with x and z mapped into the box."""
+    from simcore.box import wrap_lateral
+    pos = np.array(pos, dtype=np.float64, copy=True)
+    wrap_lateral(pos, float(scene.box.lx), float(scene.box.lz))
+    return pos
+
+
+def _hard_sphere_problem(pos, scene):
+    dmin, ymin = mc.overlap_report(_wrapped(pos, scene), scene.box.lx, scene.box.lz)
+    if dmin < 1.0 - 1e-9 or ymin < 0.5 - 1e-9:
+        return (f"has overlapping spheres (closest centres {dmin:.6f} d, lowest centre {ymin:.6f} d; "
+                "hard spheres need >= 1 d and >= 0.5 d)")
+    return None
+
+
+def _floor_problem(pos, scene):
+    """DEM: a centre lower than the deepest floor contact the integrator accepts."""
+    lowest = float(np.min(pos[:, 1])) if len(pos) else 0.5
+    limit = 0.5 - float(scene.integrator.overlap_limit)
+    if lowest < limit:
+        return (f"has a sphere below the floor (lowest centre {lowest:.6g} d; a DEM sphere on the floor has its "
+                f"centre at >= 0.5 - integrator.overlap_limit = {limit:g} d)")
+    return None
+
+
+def _settle_reach_problem(pos, scene):
+    """MC: a sphere so high that no settle could bring it down to the bed: a settle moves a
+    sphere by at most settle.delta0 a trial move, and gives each about max_steps / N moves."""
+    from analysis.config.scene import densest_height
+    n = scene.n_particles
+    _, budget = settle_counts(scene)
+    reach = budget / n * float(scene.settle.delta0)
+    bed = densest_height(n, float(scene.box.lx), float(scene.box.lz))
+    top = float(np.max(pos[:, 1])) if len(pos) else 0.0
+    if top - bed > reach:
+        return (f"has a sphere at y = {top:.6g} d, {top - bed:.6g} d above the top of a packed bed of {n} spheres: "
+                f"farther than a settle can move it ({budget / n:.6g} trial moves a sphere, each at most "
+                f"settle.delta0 = {float(scene.settle.delta0):g} d, reach {reach:.6g} d), so every settle would "
+                "stop at its budget")
+    return None
+
+
+def _recorded_data_problem(path):
+    """A realization file whose data differ from the checksum it recorded."""
+    from analysis.store.reading import read_dataset
+    from analysis.store.realization import checksum_problem
+    try:
+        return checksum_problem(read_dataset(path))
+    except (OSError, ValueError, RuntimeError):       # read as a bed already: not a realization file
+        return None
+
+
+def bed_problem(positions, scene):
+    """Why sphere centres cannot be a bed of a scene, or None: the checks of a bed read
+    from a file (`initial_bed`, `build_simulation`).
+
+    Parameters
+    ----------
+    positions : array_like, shape (n_particles, 3)
+        Sphere centres in d, y above the floor; x and z are taken modulo the box.
+    scene : Scene
+
+    Returns
+    -------
+    str or None
+        The reason, worded to follow a file's name: not the scene's N, not finite,
+        for MC overlapping or below the floor (hard spheres: centres >= 1 d apart and
+        >= 0.5 d above the floor) or out of a settle's reach above the bed, for DEM
+        deeper in the floor than the integrator's overlap limit."""
+    scene = as_scene(scene)
+    pos = np.asarray(positions, dtype=np.float64)
+    problem = _count_problem(pos, scene.n_particles) or _finite_problem(pos)
+    if problem:
+        return problem
+    if scene.model == "mc":
+        return _hard_sphere_problem(pos, scene) or _settle_reach_problem(pos, scene)
+    return _floor_problem(pos, scene)
+
+
+def state_problem(state, scene, sim=None):
+    """Why a saved model state (a file's checkpoint) cannot be continued by a scene's
+    simulation, or None: its variables, shapes and finite values, and its positions
+    checked as a bed (`bed_problem`).
+
+    Parameters
+    ----------
+    state : dict
+        {name: array}: the `checkpoint__<name>` variables of a realization file or part
+        (analysis.store.realization.state_of).
+    scene : Scene
+    sim : simcore.Simulation, optional
+        The scene's simulation as built, not yet prepared or restored (DEM: it gives
+        the shapes of the state's arrays); None: built here, without reading a bed.
+
+    Returns
+    -------
+    str or None
+        The reason, worded to follow the file's name."""
+    scene = as_scene(scene)
+    n = scene.n_particles
+    if scene.model == "mc":
+        expected = {"position": (n, 3)}
+        if scene.tap.mode == "dilation":
+            expected["mc_lambda"] = ()
+    else:
+        if sim is None:
+            sim = DEMSimulation(dem_params(scene), observation=observation_params(scene))
+        expected = {name: np.shape(value) for name, value in sim.checkpoint().items()}
+        if "dem_amplitude" in state:
+            expected["dem_amplitude"] = ()
+    for name, shape in expected.items():
+        var = f"checkpoint__{name}"
+        if name not in state:
+            return f"lacks the checkpoint variable {var} (the saved state is incomplete)"
+        value = np.asarray(state[name])
+        if value.shape != shape:
+            return f"has a checkpoint variable {var} of shape {value.shape}, this scene's state has {shape}"
+        if value.dtype.kind not in "fiub":
+            return f"has a checkpoint variable {var} that does not hold numbers"
+        if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
+            return f"has a checkpoint variable {var} holding values that are not finite numbers"
+    if scene.model == "mc":
+        positions = state["position"]
+    else:
+        label = np.asarray(state["dem_label"])
+        if not np.array_equal(np.sort(label), np.arange(n)):
+            return f"has a checkpoint variable checkpoint__dem_label that is not a numbering of the {n} spheres"
+        positions = np.asarray(state["dem_pos"]) / float(scene.material.diameter)
+    problem = bed_problem(positions, scene)
+    return f"has a checkpoint whose positions are no bed of this scene: it {problem}" if problem else None

@@ -18,6 +18,7 @@ import jsonschema
 import yaml
 
 from simcore.box import Box
+from simcore.observables import MIN_REGION
 
 from analysis.config.sections import (BedSource, DriveSpec, Initial, IntegratorSpec, Material, Observe, Pour,
                                       ProfileSchedule, RecordSpec, Settle, Tap)
@@ -321,6 +322,47 @@ def load(path, overrides=()) -> dict:
     return validate(apply_overrides(read_scene(path), overrides))
 
 
+CLOSE_PACKING = math.pi / (3.0 * math.sqrt(2.0))    # the densest packing of equal spheres (fcc, hcp): 0.7405
+CLOSE_PACKED_LAYER = math.sqrt(2.0 / 3.0)          # spacing of close-packed (111) layers, in d
+
+
+def densest_height(n, lx, lz):
+    """The lowest free-surface height a bed of n spheres can have.
+
+    Parameters
+    ----------
+    n : int
+        Number of spheres (diameter d).
+    lx, lz : float
+        Periods of the box, in d.
+
+    Returns
+    -------
+    float
+        In d: the height of n spheres in close-packed layers on the lx x lz floor,
+        1 - sqrt(2/3) + n (pi/6) / (lx lz CLOSE_PACKING) (the lowest layer's centres at
+        1/2, the top one's tops 1/2 above its centres), and at least 1 d (one sphere on
+        the floor)."""
+    return max(1.0, 1.0 - CLOSE_PACKED_LAYER + n * (math.pi / 6.0) / (lx * lz * CLOSE_PACKING))
+
+
+def _check_bulk_region(scene, n, box):
+    """Refuse a scene whose bed cannot give a bulk nu: even packed as densely as spheres
+    can be, its bulk region [y_lo, h - margin] would be thinner than MIN_REGION."""
+    ob = scene["observe"]
+    h = densest_height(n, box.lx, box.lz)
+    top = h - ob["margin"]
+    if top - ob["y_lo"] >= MIN_REGION:
+        return
+    need = ob["y_lo"] + ob["margin"] + MIN_REGION          # the height a bulk region needs, in d
+    n_min = math.ceil((need - 1.0 + CLOSE_PACKED_LAYER) * box.lx * box.lz * CLOSE_PACKING / (math.pi / 6.0) - 1e-9)
+    raise SceneError(
+        f"n_particles: {n} spheres on a {box.lx:g} d x {box.lz:g} d floor cannot give a bulk solids fraction nu: "
+        f"even in close-packed layers (nu = {CLOSE_PACKING:.4f}) they reach h = {h:.3g} d, and the "
+        f"bulk region [observe.y_lo, h - observe.margin] = [{ob['y_lo']:g}, {top:.3g}] d must be at least "
+        f"{MIN_REGION:g} d thick; give n_particles >= {n_min} for this box, or a smaller observe.margin or observe.y_lo")
+
+
 def _check_semantics(scene):
     n = scene["n_particles"]
     box = Box(scene["box"]["lx"], scene["box"]["lz"])
@@ -380,6 +422,7 @@ def _check_semantics(scene):
         if "Gamma" in drv and scene["gravity"] <= 0:
             raise SceneError(f"gravity: {scene['gravity']}: a drive given by drive.Gamma = a (2 pi f)^2 / g "
                              "needs gravity > 0 (give drive.amplitude_over_d instead)")
+    _check_bulk_region(scene, n, box)
 
 
 # --- the typed scene -------------------------------------------------------------

@@ -27,7 +27,7 @@ from simcore import RecordsTimeSeries, Simulation
 from simcore.observables import observe
 from simcore.rng import stage_rng
 
-from analysis.config.build import as_scene, build_simulation, observation_params
+from analysis.config.build import as_scene, build_simulation, observation_params, state_problem
 from analysis.config.scene import Scene, SceneError
 from analysis.run.chain import earlier_part, find_chain, incompatibility, mismatch, older_segments, part_name, \
     parts_dir
@@ -47,12 +47,15 @@ class Segment:
     once the output is written; supersede_older: also the older segment files
     beside the output (`older_segments`).  record_failure: a failed run writes the
     output with status "failed" and its reason (and the completed taps) instead
-    of raising."""
+    of raising.  realization_taps: the last tap of the whole realization (None: this
+    output's last), recorded as the output's `taps_requested`, so that a segment short
+    of it has status "partial" and so has a file combined from the segments before it."""
     first_tap: int = 0
     start_from: Path = None
     supersede: tuple = ()
     supersede_older: bool = False
     record_failure: bool = False
+    realization_taps: int = None
 
 
 WHOLE = Segment()
@@ -72,11 +75,14 @@ class Realization:
     first_tap : int
         The first tap this output holds.
     bed : numpy.ndarray, optional
-        The positions (in d) of the scene's bed file (analysis.config.build.bed_provenance)."""
+        The positions (in d) of the scene's bed file (analysis.config.build.bed_provenance).
+    requested : int, optional
+        The last tap of the whole realization, its files' `taps_requested` (None: `taps`)."""
 
-    def __init__(self, scene, seed, taps, out, first_tap=0, bed=None):
+    def __init__(self, scene, seed, taps, out, first_tap=0, bed=None, requested=None):
         scene = as_scene(scene)
         self.scene, self.seed, self.taps, self.out = scene, int(seed), int(taps), Path(out)
+        self.requested = self.taps if requested is None else max(int(requested), self.taps)
         self.first_tap = int(first_tap)
         try:
             self.sim: Simulation = build_simulation(scene, bed)
@@ -122,7 +128,7 @@ class Realization:
         chain : list of Path
             Parts contiguous from first_tap, in tap order (`find_chain`)."""
         last = realization.open_realization(chain[-1])
-        self.sim.restore(realization.state_of(last))
+        self._restore(last, chain[-1])
         self.chain = list(chain)
         self.next_tap = reading.taps_done(last) + 1
         self._fresh()
@@ -137,7 +143,7 @@ class Realization:
             An older part of this realization to start from; None: from the start."""
         if earlier is not None:
             ds = realization.open_realization(earlier)
-            self.sim.restore(realization.state_of(ds))
+            self._restore(ds, earlier)
             k0 = reading.taps_done(ds) + 1
         else:
             self.sim.prepare(stage_rng(self.seed, 0))
@@ -167,7 +173,21 @@ class Realization:
         if done != self.first_tap - 1:
             raise SceneError(f"--start-from: {path} ends at tap {done}, "
                              f"this part starts at tap {self.first_tap}")
-        self.sim.restore(realization.state_of(ds))
+        self._restore(ds, path, "--start-from: ")
+
+    def _restore(self, ds, path, option=""):
+        """Restore the state saved in `ds` (read from `path`) after checking it as strictly
+        as a bed (analysis.config.build.state_problem); a state that does not pass is a
+        SceneError naming the file and what is wrong, and nothing is continued."""
+        state = realization.state_of(ds)
+        problem = state_problem(state, self.scene, self.sim)
+        if problem is None:
+            try:
+                self.sim.restore(state)
+                return
+            except (ValueError, KeyError, TypeError) as exc:      # simcore's own checks of a state
+                problem = f"has a checkpoint this scene's simulation cannot continue ({exc})"
+        raise SceneError(f"{option}{path} {problem}; not continued from it")
 
     def dataset(self, state=None, reason=None, since=0):
         """The dataset of this run's taps.
@@ -191,7 +211,7 @@ class Realization:
         snapshots = {t: p for t, p in self.snapshots.items() if t >= first}
         return realization.build_dataset(
             self.scene.mapping, self.seed, self.records[since:], self.obs.bin_centres, positions,
-            snapshots, checkpoint, self.sim.diagnostics, self.taps, first_tap=first, reason=reason)
+            snapshots, checkpoint, self.sim.diagnostics, self.requested, first_tap=first, reason=reason)
 
     def save_part(self, state=None):
         """Write the taps since the last save, and the state, as a part: constant work per
@@ -306,7 +326,7 @@ def simulate(scene, seed, taps, out, *, resume=False, segment=WHOLE, checkpoint_
     scene = as_scene(scene)
     out = Path(out)
     first_tap, start_from, record_failure = segment.first_tap, segment.start_from, segment.record_failure
-    r = Realization(scene, seed, taps, out, first_tap, bed)
+    r = Realization(scene, seed, taps, out, first_tap, bed, requested=segment.realization_taps)
     pdir = parts_dir(out)
     saved = sorted(pdir.glob("taps~*.nc")) if pdir.is_dir() else []
     if saved and not resume:
@@ -364,6 +384,8 @@ def simulate(scene, seed, taps, out, *, resume=False, segment=WHOLE, checkpoint_
         return write_failed(r, out, reason)
     ds = r.result()
     write_or_keep(ds, out, r)
+    if ds.attrs.get(realization.WARNING_ATTR):
+        print(f"taprelax: warning: {out}: {ds.attrs[realization.WARNING_ATTR]}", file=sys.stderr)
     remove(r.chain + r.written, keep=out)
     remove(superseded, keep=out)
     if pdir.is_dir() and not any(pdir.iterdir()):

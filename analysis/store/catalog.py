@@ -192,8 +192,8 @@ class Catalog:
     def complete(self, path):
         """Record a realization file that is in place; its status is read from the file itself.
 
-        Also records its taps done, wall time (s), code version, SHA-256 and tap
-        intensity (`intensity_of`).
+        Also records its taps done, wall time (s), code version, SHA-256, tap
+        intensity (`intensity_of`) and, as its `reason`, the file's `warning` if it has one.
 
         Parameters
         ----------
@@ -207,11 +207,13 @@ class Catalog:
             wall = float(ds["wall_time"].sum())
             code = ds.attrs.get("code_version")
             intensity = intensity_of(ds)
+            warning = ds.attrs.get("warning")      # what a complete file did not reach (unsettled beds)
         names = ", ".join(f'"{k}"=?' for k in intensity)
         with closing(self._connect()) as db, db:
             db.execute(f"UPDATE realizations SET status=?, taps_done=?, wall_time=?, code_version=?, checksum=?, "
-                       f"reason=NULL, updated=?, {names} WHERE path=?",
-                       (status, taps_done, wall, code, sha256(path), _now(), *intensity.values(), self._key(path)))
+                       f"reason=?, updated=?, {names} WHERE path=?",
+                       (status, taps_done, wall, code, sha256(path), warning, _now(), *intensity.values(),
+                        self._key(path)))
 
     def failed(self, path, reason, segment=None):
         """Record that the realization `path` failed.

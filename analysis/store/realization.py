@@ -28,6 +28,7 @@ failed run).  Files of an older format are refused with a message that says
 how to regenerate them.  This module writes the format; other modules read it
 through analysis.store.reading.
 """
+import hashlib
 import re
 from pathlib import Path
 
@@ -44,6 +45,8 @@ CHECKPOINT_PREFIX = "checkpoint__"
 FORMAT_VERSION = 3
 COMPRESSION = {"zlib": True, "complevel": 4, "shuffle": True}
 TAP_CHUNK = 4096            # taps per chunk of a per-tap variable
+CHECKSUM_ATTR = "data_sha256"   # the SHA-256 of the file's numeric data (`data_checksum`)
+WARNING_ATTR = "warning"        # what a complete-looking file did not reach (`settle_warning`)
 
 OBSERVABLES = {
     # name: (units, long_name)
@@ -215,6 +218,7 @@ def build_dataset(scene, seed, records, y_centres, positions, snapshots, checkpo
     attrs.update(cf.flat_attrs(library_versions(), "version"))
     ds = xr.Dataset(data, coords=coords, attrs=attrs)
     ds.attrs.update(cf.flat_attrs(cost_of(ds), "cost"))
+    _flag_settles(ds)
     return cf.conform(ds)[0]    # as it will be on disk, so runs in memory and files read back agree
 
 
@@ -295,7 +299,60 @@ def write_realization(ds, path):
     path : path
         The file to write; its lock is taken unless this process holds it.
     """
+    ds.attrs[CHECKSUM_ATTR] = data_checksum(ds)
     write_atomic(ds, path, encoding=encoding(ds))
+
+
+def data_checksum(ds):
+    """The SHA-256 of a realization dataset's numeric data, as it reads back from its file.
+
+    Every numeric variable and coordinate (per-tap and per-profile-tap variables,
+    positions, snapshots, the checkpoint) but `wall_time` enters by name, shape and
+    values, taken as float64 with every NaN the same NaN, so that the values decide it
+    and not their storage (int32 or float64, the NaN bits netCDF gives back); attributes
+    do not enter.  Without the wall time, two runs of one realization record the same
+    checksum.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A realization dataset or part.
+
+    Returns
+    -------
+    str
+        The hexadecimal digest."""
+    digest = hashlib.sha256()
+    for name in sorted(map(str, ds.variables)):
+        values = np.asarray(ds.variables[name].values)
+        if values.dtype.kind not in "fiub" or name == "wall_time":
+            continue
+        values = np.array(values, dtype=np.float64, order="C")        # a copy: the dataset is left as it is
+        values[np.isnan(values)] = np.nan
+        digest.update(f"{name}{values.shape};".encode())
+        digest.update(values.tobytes())
+    return digest.hexdigest()
+
+
+def checksum_problem(ds):
+    """Why the data of a dataset read from a realization file are not those it was written
+    with, or None.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A realization file or part, loaded.
+
+    Returns
+    -------
+    str or None
+        The reason, worded to follow the file's name; None when the data match the
+        recorded `data_sha256` or the file records none (it was written by another tool,
+        or by a taprelax before the checksum was recorded)."""
+    recorded = ds.attrs.get(CHECKSUM_ATTR)
+    if recorded is None or str(recorded) == data_checksum(ds):
+        return None
+    return "has been changed: its data do not match its recorded checksum (data_sha256): edited or damaged"
 
 
 def open_realization(path):
@@ -316,7 +373,8 @@ def open_realization(path):
         When there is no file at the path.
     RealizationFormatError
         When it is not a readable netCDF file, not a realization or of another
-        format version; the message says how to regenerate it.
+        format version (the message says how to regenerate it), or when its data do
+        not match the checksum recorded in it (`checksum_problem`).
     """
     path = Path(path)
     try:
@@ -327,6 +385,9 @@ def open_realization(path):
     except (OSError, ValueError) as exc:
         raise RealizationFormatError(f"{path} is not a readable netCDF file ({exc})") from None
     check_format(ds, path)
+    problem = checksum_problem(ds)
+    if problem:
+        raise RealizationFormatError(f"{path} {problem}")
     return ds
 
 
@@ -406,12 +467,14 @@ def combine(parts):
     out.attrs = dict(last.attrs)
     out.attrs["first_tap"] = int(parts[0].attrs["first_tap"])
     out.attrs.pop("reason", None)
+    out.attrs.pop(CHECKSUM_ATTR, None)        # the last part's: the combined data get their own when written
     reasons = [p.attrs["reason"] for p in parts if p.attrs.get("status") == "failed"]
     if reasons:
         out.attrs.update(status="failed", reason=reasons[0])
     else:
         out.attrs["status"] = "complete" if out.attrs["taps_done"] >= out.attrs["taps_requested"] else "partial"
     out.attrs.update(cf.flat_attrs(cost_of(out), "cost"))
+    _flag_settles(out)
     return out
 
 
@@ -430,6 +493,40 @@ def _pad_samples(ds, length):
         return ds
     extra = length - ds.sizes["sample"]
     return ds.pad(sample=(0, extra), constant_values=np.nan) if extra else ds
+
+
+def settle_warning(ds):
+    """What a dataset's MC settles did not reach, or None.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A realization dataset or part.
+
+    Returns
+    -------
+    str or None
+        A sentence when every settle of its taps (those with `mc_steps` > 0) stopped at
+        its step budget (`mc_budget_hit`), unconverged; None otherwise, for DEM and when
+        no tap settled."""
+    if "mc_budget_hit" not in ds or "mc_steps" not in ds:
+        return None
+    settled = np.asarray(ds["mc_steps"].values) > 0
+    hit = np.asarray(ds["mc_budget_hit"].values)[settled]
+    if not hit.size or not np.all(hit == 1):
+        return None
+    taps = np.asarray(ds["tap"].values)[settled]
+    return (f"every settle of taps {int(taps[0])}..{int(taps[-1])} stopped at its step budget (mc_budget_hit = 1): "
+            "the bed never came to rest, so its observables are not those of a settled bed (raise "
+            "settle.max_steps_per_particle, or check the initial bed)")
+
+
+def _flag_settles(ds):
+    """Set (or clear) the dataset's `warning` attribute by `settle_warning`, in place."""
+    ds.attrs.pop(WARNING_ATTR, None)
+    warning = settle_warning(ds)
+    if warning:
+        ds.attrs[WARNING_ATTR] = warning
 
 
 def state_of(ds):
