@@ -254,6 +254,7 @@ def _mc_file_with_positions(tmp_path, pos):
         ds = ds.load()
     ds["position"].values[:] = pos
     path = tmp_path / "overlapping.nc"
+    ds.attrs.pop("data_sha256", None)              # a bed written by another tool: no checksum
     ds.to_netcdf(path)
     return path
 
