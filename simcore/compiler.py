@@ -8,7 +8,10 @@ for the whole Python process:
    file: a kernel that inlines a law from another module (the DEM contact list inlines
    dem/laws.py) would otherwise keep running the old law after that module changed,
    with nothing to say so.  With the digest, any change to any source compiles every
-   kernel once, and no kernel runs code older than the sources beside it.
+   kernel once, and no kernel runs code older than the sources beside it.  The folder
+   is the first writable one of `cache_bases()` (a read-only installation caches in the
+   user's cache folder or the temporary folder); with none writable, kernels compile
+   without a cache.  Either is said once, in one line on stderr.
 2. the vector width on AVX-512 CPUs (`wide_vectors_on_avx512`).
 
 `parallel_schedule` is the third setting, applied per dispatcher rather than per
@@ -19,6 +22,9 @@ None of the three changes a result: the cache only decides when a kernel is comp
 and a vector width or an instruction schedule orders the same IEEE operations.
 """
 import hashlib
+import os
+import sys
+import tempfile
 from pathlib import Path
 
 import llvmlite.binding as llvm
@@ -47,19 +53,89 @@ def sources_digest(root=PACKAGE):
     return digest.hexdigest()[:16]
 
 
-def cache_keyed_by_sources():
-    """Point numba's cache at `BASE/numba-DIGEST`, DIGEST = sources_digest().
+def cache_bases():
+    """The folders numba's cache may go under, the preferred first.
 
-    BASE is the user's NUMBA_CACHE_DIR when set, else simcore's __pycache__ folder.
+    NUMBA_CACHE_DIR when set, else simcore's __pycache__ folder; then the user's cache
+    folder ($XDG_CACHE_HOME/taprelax, default ~/.cache/taprelax) and the temporary
+    folder (taprelax-UID), for an installation that cannot be written to.
 
     Returns
     -------
-    str
-        The cache folder now in numba.config.CACHE_DIR.
+    list of (Path, bool)
+        Each folder, and whether it must be this user's own (a shared temporary folder:
+        a cache there that someone else could write is not loaded).
     """
-    base = Path(numba.config.CACHE_DIR) if numba.config.CACHE_DIR else PACKAGE / "__pycache__"
-    numba.config.CACHE_DIR = str(base / f"numba-{sources_digest()}")
-    return numba.config.CACHE_DIR
+    bases = [(Path(numba.config.CACHE_DIR) if numba.config.CACHE_DIR else PACKAGE / "__pycache__", False)]
+    try:
+        user = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "taprelax"
+        bases.append((user, False))
+    except (RuntimeError, KeyError):        # no home folder to be found
+        pass
+    try:
+        uid = os.getuid() if hasattr(os, "getuid") else None
+        bases.append((Path(tempfile.gettempdir()) / f"taprelax-{uid if uid is not None else 'user'}", True))
+    except OSError:                         # no usable temporary folder either
+        pass
+    return bases
+
+
+def _usable(base, folder, own):
+    """Whether numba can write its cache into `folder` under `base` (both created when
+    missing), as its own locator checks it; `own`: `base` must also be this user's and
+    writable by no one else."""
+    try:
+        if own:
+            base.mkdir(parents=True, exist_ok=True, mode=0o700)
+            st = base.stat()
+            if hasattr(os, "getuid") and (st.st_uid != os.getuid() or st.st_mode & 0o022):
+                return False
+        folder.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()
+        return True
+    except OSError:
+        return False
+
+
+def cache_keyed_by_sources():
+    """Point numba's cache at `BASE/numba-DIGEST`, DIGEST = sources_digest().
+
+    BASE is the first of `cache_bases()` in which numba can write.  When that is not
+    the preferred one, and the folder is new, one line on stderr says where kernels are
+    cached.  When none is writable, kernels compile in every process without a cache
+    (numba would otherwise refuse every `cache=True` kernel at import), which one line
+    on stderr says every time.
+
+    Returns
+    -------
+    str or None
+        The cache folder now in numba.config.CACHE_DIR; None when kernels are not cached.
+    """
+    name = f"numba-{sources_digest()}"
+    bases = cache_bases()
+    for k, (base, own) in enumerate(bases):
+        folder = base / name
+        new = not folder.exists()
+        if _usable(base, folder, own):
+            numba.config.CACHE_DIR = str(folder)
+            if k and new:
+                _say(f"note: {bases[0][0]} is not writable; simcore's compiled kernels are cached "
+                     f"in {folder}")
+            return numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = ""
+    Dispatcher.enable_caching = _without_cache
+    _say(f"warning: no writable folder for simcore's compiled kernels (tried {', '.join(str(b) for b, _ in bases)}); "
+         "they compile anew in every run: set NUMBA_CACHE_DIR to a writable folder")
+    return None
+
+
+def _without_cache(dispatcher):
+    """Dispatcher.enable_caching where no folder is writable: the dispatcher keeps numba's
+    NullCache (compiles, never loads or saves)."""
+
+
+def _say(text):
+    print(f"taprelax: {text}", file=sys.stderr)
 
 
 def wide_vectors_on_avx512():
