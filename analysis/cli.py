@@ -255,7 +255,7 @@ def _plain_output(out, inputs):
 
 
 def _plan(args):
-    from analysis.run.cost import plan
+    from analysis.run.cost import JOB_START_SECONDS, job_count_warning, plan
     table = plan(args.config, args.db)
     if table.empty:
         print(f"{args.config}: no sweeps, so no realizations to estimate "
@@ -265,12 +265,17 @@ def _plan(args):
     print(f"total: {table['realizations'].sum()} realizations in {table['jobs'].sum()} jobs, "
           f"{table['core_hours'].sum():.3g} core-hours, longest job {table['longest_job_hours'].max():.3g} h, "
           f"disk at most {table['disk_GB'].sum():.3g} GB (uncompressed bound)")
+    print(f"job starts: {JOB_START_SECONDS:g} s each (a process per segment and per realization's combine), "
+          f"{table['start_core_hours'].sum():.3g} of the core-hours")
     adaptive = table[table["core_hours_max"] > table["core_hours"]]
     for _, r in adaptive.iterrows():
         pilot = (f", {r['core_hours_pilot']:.3g} by the errors of the run so far"
                  if r["core_hours_pilot"] == r["core_hours_pilot"] else "")
         print(f"{r['sweep']}: adaptive, {r['core_hours']:.3g} core-hours at min seeds, "
               f"{r['core_hours_max']:.3g} at max{pilot}")
+    warning = job_count_warning(table.attrs["workflow_jobs"])
+    if warning:
+        _say("warning", warning)
 
 
 def _adaptive_round(args):

@@ -6,10 +6,14 @@ import stat
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
 
+from analysis.config.scene import SceneError
+from analysis.config.sweep import load_config, segment_bounds
+from analysis.run import cost
 from hostile_helpers import MC_TINY, write_config
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -139,3 +143,101 @@ def test_help_compiles_nothing(tmp_path):
                           env=dict(os.environ, PYTHONPATH=str(ROOT), NUMBA_CACHE_DIR=str(cache)))
     assert proc.returncode == 0 and "usage: taprelax" in proc.stdout
     assert not [p for p in cache.rglob("*") if p.suffix in (".nbi", ".nbc")]
+
+
+# ---------------------------------------------------------------------------
+# The scale of the plan.
+
+HUGE = {"sweeps": {"long": {"scene": str(MC_TINY), "seeds": 1, "taps": 100_000_000, "segment": {"taps": 1}},
+                   "many": {"scene": str(MC_TINY), "seeds": 100_000, "taps": 2}}}
+
+
+def _measured(cmd, cwd, limit_s, memory_bytes=3 << 30):
+    """Run `cmd` (its address space capped, killed after limit_s): (exit code, stdout,
+    stderr, seconds, peak resident memory in bytes of the child alone)."""
+    import resource
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
+    with open(cwd / "out.txt", "w") as out, open(cwd / "err.txt", "w") as err:
+        start = time.monotonic()
+        proc = subprocess.Popen(cmd, cwd=cwd, stdout=out, stderr=err, preexec_fn=cap,
+                                env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        while True:
+            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+            if pid:
+                break
+            if time.monotonic() - start > limit_s:
+                proc.kill()
+                os.wait4(proc.pid, 0)
+                pytest.fail(f"{cmd[2:]} still running after {limit_s} s")
+            time.sleep(0.05)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+    return (proc.returncode, (cwd / "out.txt").read_text(), (cwd / "err.txt").read_text(),
+            time.monotonic() - start, usage.ru_maxrss * 1024)
+
+
+def test_plan_of_a_hundred_million_jobs_answers_in_seconds_and_warns(tmp_path):
+    """10^8 one-tap segments of one realization, and 10^5 seeds: counted, not listed."""
+    cfg = write_config(tmp_path, HUGE)
+    rc, out, err, seconds, rss = _measured([sys.executable, "-m", "analysis.cli", "plan", str(cfg)], tmp_path, 90)
+    assert rc == 0, err[-2000:]
+    assert seconds < 20 and rss < 400e6, (seconds, rss)
+    assert "100100000 jobs" in out
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("taprelax: warning: 100200001 workflow jobs"), lines
+    assert "Snakemake" in lines[0] and "segment" in lines[0]
+
+
+def test_the_workflow_refuses_more_jobs_than_snakemake_can_schedule(tmp_path):
+    """The Snakefile counts the jobs before Snakemake lists one: refused in seconds."""
+    cfg = write_config(tmp_path, {"sweeps": {"long": HUGE["sweeps"]["long"]}})
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(tmp_path),
+           "--configfile", str(cfg), "--cores", "1", "-n"]
+    rc, out, err, seconds, rss = _measured(cmd, tmp_path, 120)
+    assert rc != 0 and "100000001 workflow jobs" in out + err, (out + err)[-2000:]
+    assert seconds < 60 and rss < 1e9, (seconds, rss)
+
+
+def test_the_job_count_check_warns_then_refuses(tmp_path):
+    _, sweeps = load_config(write_config(tmp_path, {"sweeps": {"many": HUGE["sweeps"]["many"]}}))
+    assert "200000 workflow jobs" in cost.check_workflow_jobs(sweeps)           # warned, scheduled
+    _, sweeps = load_config(write_config(tmp_path, {"sweeps": {"long": HUGE["sweeps"]["long"]}}))
+    with pytest.raises(SceneError, match=f"100000001 workflow jobs.*{cost.WORKFLOW_JOBS_MAX}"):
+        cost.check_workflow_jobs(sweeps)
+    _, sweeps = load_config(write_config(tmp_path, {"sweeps": {"s": {"scene": str(MC_TINY), "seeds": 2, "taps": 2}}}))
+    assert cost.check_workflow_jobs(sweeps) is None
+
+
+def test_segments_are_counted_and_indexed_without_being_listed():
+    def listed(taps, per):
+        if per is None or taps <= per:
+            return [(0, taps)]
+        ends = list(range(per, taps, per)) + [taps]
+        return [(0 if k == 0 else ends[k - 1] + 1, e) for k, e in enumerate(ends)]
+    for taps in range(12):
+        for per in (None, 1, 2, 3, 5, 11, 20):
+            segs, want = segment_bounds(taps, per), listed(taps, per)
+            assert list(segs) == want and segs == want and len(segs) == len(want)
+            assert [segs.index(s) for s in want] == list(range(len(want)))
+            assert segs.longest() == max(b - a + 1 for a, b in want)
+    big = segment_bounds(10**8, 1)
+    assert len(big) == 10**8 and big[-1] == (10**8, 10**8) and big.index((7, 7)) == 6
+    with pytest.raises(ValueError):
+        big.index((7, 8))
+
+
+def test_plan_counts_a_start_for_every_job(tmp_path, capsys, monkeypatch):
+    """Two seeds of three one-tap segments: 6 segment jobs and 2 combines, each a process start."""
+    cfg = write_config(tmp_path, {"sweeps": {"s": {"scene": str(MC_TINY), "seeds": 2, "taps": 2,
+                                                   "segment": {"taps": 1}}}})
+    table = cost.plan(cfg)
+    starts = (2 * 2 + 2) * cost.JOB_START_SECONDS
+    assert table["jobs"].sum() == 4
+    assert table["start_core_hours"].sum() * 3600 == pytest.approx(starts)
+    taps = 2 * cost.realization_seconds(load_config(cfg)[1]["s"].scenes["seed~0"], 2)
+    assert table["core_hours"].sum() * 3600 == pytest.approx(taps + starts)
+    from analysis.cli import main
+    monkeypatch.chdir(tmp_path)
+    assert main(["plan", str(cfg)]) == 0
+    assert f"job starts: {cost.JOB_START_SECONDS:g} s each" in capsys.readouterr().out

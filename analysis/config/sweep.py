@@ -9,7 +9,9 @@ validated here, before any job runs.
 """
 import itertools
 import math
+import operator
 import re
+from collections.abc import Sequence
 from importlib import resources
 from dataclasses import dataclass, field
 
@@ -151,7 +153,7 @@ class Sweep:
     scenes: dict = field(default_factory=dict)   # path pattern -> validated scene
     sets: dict = field(default_factory=dict)     # path pattern -> ["key=value", ...] scene overrides
     seeds: dict = field(default_factory=dict)    # path pattern -> seed
-    segments: dict = field(default_factory=dict)  # path pattern -> [(first tap, last tap), ...], one per job
+    segments: dict = field(default_factory=dict)  # path pattern -> Segments: (first tap, last tap) of each job
     beds: dict = field(default_factory=dict)      # path pattern -> (sweep, path pattern) of its twin (initial.from_sweep)
     adaptive: dict = None                          # seeds: {min, max, batch, until} (analysis.stats.adaptive)
     adaptive_key: str = ""                         # names the decisions of this spec (adaptive_key)
@@ -208,12 +210,87 @@ def segment_taps(segment, scene, seconds_per_tap=None):
     return nice_floor(segment["hours"] * 3600.0 / seconds_per_tap(scene))
 
 
+class Segments(Sequence):
+    """The jobs (segments) of one realization as (first tap, last tap) pairs, computed
+    rather than listed: taps 0..per, then `per` more each, the last one ending at `taps`.
+    A chain of 10^8 one-tap segments takes no more memory than one of two.
+
+    Parameters
+    ----------
+    taps : int
+        The realization's taps.
+    per : int or None
+        Taps per segment (at least 1); None: one segment of every tap.
+    """
+
+    def __init__(self, taps, per=None):
+        self.taps = int(taps)
+        self.per = None if per is None or self.taps <= per else int(per)
+
+    def __len__(self):
+        return 1 if self.per is None else -(-self.taps // self.per)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        n = len(self)
+        k = operator.index(k)
+        if k < 0:
+            k += n
+        if not 0 <= k < n:
+            raise IndexError(f"segment {k} of {n}")
+        if self.per is None:
+            return (0, self.taps)
+        return (0 if k == 0 else k * self.per + 1, self.taps if k == n - 1 else (k + 1) * self.per)
+
+    def index(self, bounds):
+        """The position of the segment `bounds` = (first, last); ValueError when it is not one."""
+        first, last = bounds
+        k = 0 if first == 0 else ((first - 1) // self.per if self.per and (first - 1) % self.per == 0 else -1)
+        if 0 <= k < len(self) and self[k] == (first, last):
+            return k
+        raise ValueError(f"{bounds} is not a segment of {self!r}")
+
+    def __contains__(self, bounds):
+        try:
+            self.index(tuple(bounds))
+        except (TypeError, ValueError):
+            return False
+        return True
+
+    def longest(self):
+        """The most taps one segment runs (tap 0, the initial state, counted as one)."""
+        return max(b - a + 1 for a, b in {self[0], self[-1]} | ({self[1]} if len(self) > 1 else set()))
+
+    def __eq__(self, other):
+        if isinstance(other, Segments):
+            return (self.taps, self.per) == (other.taps, other.per)
+        if isinstance(other, (list, tuple)):
+            return len(other) == len(self) and all(tuple(b) == a for a, b in zip(self, other))
+        return NotImplemented
+
+    def __hash__(self):
+        return hash((self.taps, self.per))
+
+    def __repr__(self):
+        return f"Segments(taps={self.taps}, per={self.per})"
+
+
 def segment_bounds(taps, per_segment):
-    """[(first, last), ...]: taps 0..per_segment, then per_segment more each, the last one ending at `taps`."""
-    if per_segment is None or taps <= per_segment:
-        return [(0, taps)]
-    ends = list(range(per_segment, taps, per_segment)) + [taps]
-    return [(0 if k == 0 else ends[k - 1] + 1, e) for k, e in enumerate(ends)]
+    """The segments of a realization of `taps` taps, `per_segment` taps each (None: one).
+
+    Parameters
+    ----------
+    taps : int
+    per_segment : int or None
+
+    Returns
+    -------
+    Segments
+        A sequence of (first tap, last tap): taps 0..per_segment, then per_segment more
+        each, the last one ending at `taps`.
+    """
+    return Segments(taps, per_segment)
 
 
 def _bed_order(specs):
@@ -323,6 +400,7 @@ def load_sweeps(config: dict, seconds_per_tap=None, realization_path=None):
         except SceneError as exc:
             raise SceneError(f"sweep '{name}': {exc}") from None
         base_mode = _drive_mode(raw)
+        validated = {}                            # scene overrides -> (validated scene, its segments)
         for pattern, (_, row) in zip(space.instance_patterns, table.iterrows()):
             if adaptive:
                 sw.points.setdefault(point_name(pattern), {})[int(row["seed"])] = pattern
@@ -336,15 +414,19 @@ def load_sweeps(config: dict, seconds_per_tap=None, realization_path=None):
                 sw.beds[pattern] = (src.name, twin)
                 sets += _overrides({"initial.state": "file", "initial.path": realization_path(src.name, twin),
                                     "initial.tap": bed.get("tap", "last"), "initial.from_sweep": src.name})
-            try:
-                scene = validate(apply_overrides(raw, sets))
-            except SceneError as exc:
-                raise SceneError(f"sweep '{name}', realization {pattern}: {exc}") from None
+            key = tuple(sets)
+            if key not in validated:      # the seeds of a point share one scene: validated once
+                try:
+                    scene = validate(apply_overrides(raw, sets))
+                except SceneError as exc:
+                    raise SceneError(f"sweep '{name}', realization {pattern}: {exc}") from None
+                per = segment_taps(spec.get("segment", config.get("segment")), scene, seconds_per_tap)
+                validated[key] = scene, segment_bounds(sw.taps, per)
+            scene, segments = validated[key]
             if bed:
                 _check_bed(name, pattern, scene, src, twin, bed.get("tap", "last"))
             sw.scenes[pattern], sw.sets[pattern], sw.seeds[pattern] = scene, sets, int(row["seed"])
-            sw.segments[pattern] = segment_bounds(sw.taps, segment_taps(spec.get("segment", config.get("segment")),
-                                                                        scene, seconds_per_tap))
+            sw.segments[pattern] = segments
             sw.model = scene["model"]
         sweeps[name] = sw
     return {name: sweeps[name] for name in specs}      # in the configuration's order

@@ -178,52 +178,168 @@ def _or(value, default):
     return default if value is None else value
 
 
+# Every job of the workflow (a segment, a realization's combine) is a process of its own:
+# the interpreter, the imports, the kernels loaded from numba's cache, the files and the
+# catalog opened and written, around its taps.  That start is paid once per job.
+JOB_START_SECONDS = 2.0         # planning value, above the median `taprelax segment` of the tiny scene at --taps 0
+
+# Snakemake builds the graph of every job before it runs one: about 2.5 ms and 30 kB per
+# job (a dry run of sweeps of the tiny scene at 10^3 and 10^4 jobs, time growing in
+# proportion), each time it starts.  Above WORKFLOW_JOBS_WARN (about a minute) `plan` and
+# the workflow warn; above WORKFLOW_JOBS_MAX (about 40 minutes and 30 GB before any job
+# runs) the workflow refuses the configuration.
+DAG_SECONDS_PER_JOB = 2.5e-3
+DAG_BYTES_PER_JOB = 30e3
+WORKFLOW_JOBS_WARN = 20_000
+WORKFLOW_JOBS_MAX = 1_000_000
+
+
+def workflow_jobs(sweeps):
+    """The jobs Snakemake schedules for sweeps: every segment and every realization's
+    combine (an adaptive sweep: its first round), counted without listing them.
+
+    Parameters
+    ----------
+    sweeps : dict
+        {name: analysis.config.sweep.Sweep}.
+
+    Returns
+    -------
+    int
+    """
+    total = 0
+    for sw in sweeps.values():
+        first = set(sw.rounds()[0]) if sw.adaptive else None
+        for pattern, segments in sw.segments.items():
+            if first is None or sw.seeds[pattern] in first:
+                total += len(segments) + 1
+    return total
+
+
+def job_count_warning(jobs):
+    """What to say of a workflow of `jobs` jobs (int): None when Snakemake schedules them
+    in reasonable time, else one line (str) naming the count and the time it takes."""
+    if jobs <= WORKFLOW_JOBS_WARN:
+        return None
+    seconds, gigabytes = jobs * DAG_SECONDS_PER_JOB, jobs * DAG_BYTES_PER_JOB / 1e9
+    took = next(f"{seconds / unit:.2g} {name}" for unit, name in ((86400, "days"), (3600, "h"), (60, "min"), (1, "s"))
+                if seconds >= 2 * unit or unit == 1)
+    what = f"{jobs} workflow jobs (segments and combines)"
+    if jobs > WORKFLOW_JOBS_MAX:
+        what += (f", more than the {WORKFLOW_JOBS_MAX} the workflow schedules: Snakemake would need about {took} and "
+                 f"{gigabytes:.2g} GB to build their graph")
+    else:
+        what += (f": Snakemake needs about {took} and {gigabytes:.2g} GB to build their graph, before any job "
+                 "runs, each time it starts")
+    return what + "; use longer segments (segment: {hours: ...} or more taps), fewer seeds or fewer swept values"
+
+
+def check_workflow_jobs(sweeps):
+    """The workflow's check of its size, before Snakemake lists any job.
+
+    Parameters
+    ----------
+    sweeps : dict
+        {name: analysis.config.sweep.Sweep}.
+
+    Returns
+    -------
+    str or None
+        A warning (job_count_warning), or None.
+
+    Raises
+    ------
+    SceneError
+        Above WORKFLOW_JOBS_MAX jobs.
+    """
+    from analysis.config.scene import SceneError
+    jobs = workflow_jobs(sweeps)
+    if jobs > WORKFLOW_JOBS_MAX:
+        raise SceneError(job_count_warning(jobs))
+    return job_count_warning(jobs)
+
+
 def plan(config_path, db=None):
     """Per sweep: realizations, jobs (segments), core-hours, the longest job, and disk.
 
-    An adaptive sweep (seeds: {min, max, ...}) is counted at `min` seeds per point (what
-    runs first, what `snakemake -n` shows); `core_hours_max` is its cost at `max`, and
-    `core_hours_pilot` an estimate from the error its points reached so far (the catalog's
-    adaptive table: the seeds M a point needs grow as (error / target)^2 (M - 1) + 1,
-    within [min, max]), when the catalog has run it before."""
+    The core-hours count the taps and JOB_START_SECONDS for every job (each segment and
+    each realization's combine).  Realizations of one scene (the seeds of a point) are
+    costed once, and segments counted, not listed: the time and memory of a plan do not
+    grow with its jobs.  An adaptive sweep (seeds: {min, max, ...}) is counted at `min`
+    seeds per point (what runs first, what `snakemake -n` shows); `core_hours_max` is its
+    cost at `max`, and `core_hours_pilot` an estimate from the error its points reached
+    so far (the catalog's adaptive table: the seeds M a point needs grow as
+    (error / target)^2 (M - 1) + 1, within [min, max]), when the catalog has run it before.
+
+    Parameters
+    ----------
+    config_path : path
+        The sweep configuration.
+    db : path, optional
+        A catalog whose complete realizations give measured wall times per tap.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per sweep; `attrs["workflow_jobs"]` holds workflow_jobs() of them all.
+    """
     from analysis.config.sweep import load_config, point_name
     _, sweeps = load_config(config_path, seconds_per_tap)
     rows, rates = [], {}
     for name, sw in sweeps.items():
-        seconds, longest, disk, jobs = 0.0, 0.0, 0.0, 0
-        at_max, per_point = 0.0, {}
+        seconds, longest, disk, jobs, starts = 0.0, 0.0, 0.0, 0, 0
+        at_max, per_point, costed = 0.0, {}, {}
         source = "throughput model"
         first = set(sw.rounds()[0]) if sw.adaptive else None
         for pattern, mapping in sw.scenes.items():
-            scene = as_scene(mapping)
-            kind = (scene.model, scene.n_particles)
-            if kind not in rates:          # one catalog query per (model, N), not two per realization
-                rates[kind] = measured_seconds_per_tap(db, *kind)
-            measured = rates[kind]
-            cost = (measured or 0.0) * (sw.taps + 1) or realization_seconds(scene, sw.taps)
+            segments = sw.segments[pattern]
+            if id(mapping) not in costed:     # the seeds of a point share their scene and its cost
+                costed[id(mapping)] = _realization_cost(as_scene(mapping), sw.taps, segments, db, rates)
+            cost, run, job, size, measured = costed[id(mapping)]
             at_max += cost
             if sw.adaptive:
                 per_point.setdefault(point_name(pattern), []).append(cost)
                 if sw.seeds[pattern] not in first:
                     continue
-            segments = sw.segments[pattern]
             jobs += len(segments)
-            if measured is not None:
-                seconds += measured * (sw.taps + 1)
-                longest = max(longest, measured * max(b - a + 1 for a, b in segments))
+            starts += len(segments) + 1
+            seconds += run
+            longest = max(longest, job)
+            disk += size
+            if measured:
                 source = "catalog (measured)"
-            else:
-                seconds += realization_seconds(scene, sw.taps)
-                longest = max(longest, max(segment_seconds(scene, a, b) for a, b in segments))
-            # the realization file, its segment files (the same taps again) and each segment's state
-            disk += 2 * realization_bytes(scene, sw.taps) + (len(segments) - 1) * state_bytes(scene)
         rows.append({"sweep": name, "model": sw.model,
                      "realizations": len(first) * len(sw.points) if sw.adaptive else len(sw.scenes),
                      "taps": sw.taps, "jobs": jobs, "core_hours": seconds / 3600.0,
                      "core_hours_max": at_max / 3600.0,
                      "core_hours_pilot": _pilot(db, sw, per_point) if sw.adaptive else float("nan"),
-                     "longest_job_hours": longest / 3600.0, "disk_GB": disk / 1e9, "estimate": source})
-    return pd.DataFrame(rows)
+                     "longest_job_hours": longest / 3600.0, "disk_GB": disk / 1e9,
+                     "start_core_hours": starts * JOB_START_SECONDS / 3600.0, "estimate": source})
+    table = pd.DataFrame(rows)
+    table.attrs["workflow_jobs"] = workflow_jobs(sweeps)
+    return table
+
+
+def _realization_cost(scene, taps, segments, db, rates):
+    """One realization of `scene` in `segments` (analysis.config.sweep.Segments), each
+    job's start (JOB_START_SECONDS) included: (seconds at the measured or modelled rate,
+    seconds counted in the plan, the longest job's seconds, disk bytes, measured?);
+    `rates` caches the catalog's rate per (model, N)."""
+    kind = (scene.model, scene.n_particles)
+    if kind not in rates:          # one catalog query per (model, N), not two per realization
+        rates[kind] = measured_seconds_per_tap(db, *kind)
+    measured = rates[kind]
+    starts = (len(segments) + 1) * JOB_START_SECONDS        # its segments and its combine
+    cost = ((measured or 0.0) * (taps + 1) or realization_seconds(scene, taps)) + starts
+    if measured is not None:
+        run, job = measured * (taps + 1), measured * segments.longest()
+    else:
+        # the first segment holds the initial state, the last may be shorter: those and the second are every length
+        run = realization_seconds(scene, taps)
+        job = max(segment_seconds(scene, *segments[k]) for k in {0, 1, len(segments) - 1} if k < len(segments))
+    # the realization file, its segment files (the same taps again) and each segment's state
+    size = 2 * realization_bytes(scene, taps) + (len(segments) - 1) * state_bytes(scene)
+    return cost, run + starts, job + JOB_START_SECONDS, size, measured is not None
 
 
 def _pilot(db, sw, per_point):

@@ -6,7 +6,7 @@ from pathlib import Path
 from snakemake.exceptions import WorkflowError
 
 from analysis.store.catalog import Catalog
-from analysis.run.cost import seconds_per_tap, slurm_runtime_minutes
+from analysis.run.cost import check_workflow_jobs, seconds_per_tap, slurm_runtime_minutes
 from analysis.present.kinds import KINDS as ANALYSES
 from analysis.config.scene import SceneError, read_yaml_file
 from analysis.config.sweep import load_sweeps
@@ -41,8 +41,12 @@ try:
     # come from another sweep (initial.from_sweep) names its twins' realization files
     SWEEPS = load_sweeps(config, seconds_per_tap,
                          lambda sweep, point: REALIZATION.format(sweep=sweep, point=point)) if "sweeps" in config else {}
+    # counted, not listed: a configuration of more jobs than Snakemake can schedule is refused here
+    _too_many = check_workflow_jobs(SWEEPS)
 except SceneError as exc:
     raise WorkflowError(str(exc))
+if _too_many and workflow.is_main_process:
+    print(f"taprelax: warning: {_too_many}", file=sys.stderr)
 # the sweeps whose realizations are beds of another sweep's (initial.from_sweep)
 BED_SOURCES = {src for sw in SWEEPS.values() for src, _ in sw.beds.values()}
 
