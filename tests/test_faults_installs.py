@@ -2,6 +2,7 @@
 whose plan is larger than Snakemake can schedule, and a damaged catalog."""
 import os
 import shutil
+import sqlite3
 import stat
 import subprocess
 import sys
@@ -14,7 +15,8 @@ import pytest
 from analysis.config.scene import SceneError
 from analysis.config.sweep import load_config, segment_bounds
 from analysis.run import cost
-from hostile_helpers import MC_TINY, write_config
+from analysis.store.catalog import Catalog
+from hostile_helpers import MC_TINY, cli, write_config
 
 ROOT = Path(__file__).resolve().parent.parent
 NOBODY = 65534
@@ -241,3 +243,55 @@ def test_plan_counts_a_start_for_every_job(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["plan", str(cfg)]) == 0
     assert f"job starts: {cost.JOB_START_SECONDS:g} s each" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------------------
+# A damaged catalog.
+
+@pytest.fixture
+def catalog(tmp_path):
+    db = tmp_path / "catalog.sqlite"
+    cat = Catalog(db)
+    for seed in range(300):              # more than one page of rows
+        cat.start(tmp_path / f"r{seed}.nc", {"model": "mc", "n_particles": 72, "tap": {"gamma": 0.2}}, seed, 2,
+                  sweep="s", swept=["tap.gamma"])
+    (tmp_path / "segment.nc").write_bytes(b"a segment")
+    cat.record_file(tmp_path / "segment.nc")
+    return db
+
+
+def _extra_column(db, table):
+    with sqlite3.connect(db) as con:
+        con.execute(f"ALTER TABLE {table} ADD COLUMN extra TEXT")
+
+
+def _without_column(db):
+    with sqlite3.connect(db) as con:
+        con.executescript("ALTER TABLE realizations RENAME TO old; CREATE TABLE realizations AS "
+                          "SELECT path, sweep, model, point, seed FROM old; DROP TABLE old")
+
+
+def _corrupt_page(db):
+    with open(db, "r+b") as fh:
+        fh.seek(2 * 4096)
+        fh.write(b"\xff" * 4096)
+
+
+@pytest.mark.parametrize("damage, words", [
+    (lambda db: _extra_column(db, "files"), ["is not a taprelax catalog", "files", "'extra'"]),
+    (lambda db: _extra_column(db, "realizations"), ["is not a taprelax catalog", "realizations", "'extra'"]),
+    (_without_column, ["is not a taprelax catalog", "no column 'params'"]),
+    (_corrupt_page, ["is damaged (sqlite:", ".recover"]),
+])
+def test_a_damaged_catalog_is_named_with_what_to_do(catalog, damage, words, capsys, tmp_path, monkeypatch):
+    damage(catalog)
+    monkeypatch.chdir(tmp_path)
+    for args in (["catalog", "--db", catalog], ["pull", "--db", catalog, "--sweep", "s", "--out", "o.nc"],
+                 ["simulate", MC_TINY, "--taps", "1", "--out", "r.nc", "--catalog", catalog]):
+        rc, err = cli(capsys, *args)
+        lines = err.strip().splitlines()
+        assert rc == 2 and len(lines) == 1 and lines[0].startswith("taprelax: error: "), (args, err)
+        assert str(catalog) in lines[0] and "internal error" not in lines[0]
+        assert all(w in lines[0] for w in words), (words, lines[0])
+        assert "move" in lines[0]
+    assert not (tmp_path / "r.nc").exists() and not (tmp_path / "o.nc").exists()

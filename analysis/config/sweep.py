@@ -153,7 +153,7 @@ class Sweep:
     scenes: dict = field(default_factory=dict)   # path pattern -> validated scene
     sets: dict = field(default_factory=dict)     # path pattern -> ["key=value", ...] scene overrides
     seeds: dict = field(default_factory=dict)    # path pattern -> seed
-    segments: dict = field(default_factory=dict)  # path pattern -> Segments: (first tap, last tap) of each job
+    segments: dict = field(default_factory=dict)  # path pattern -> Segments: (first, last tap) per job
     beds: dict = field(default_factory=dict)      # path pattern -> (sweep, path pattern) of its twin (initial.from_sweep)
     adaptive: dict = None                          # seeds: {min, max, batch, until} (analysis.stats.adaptive)
     adaptive_key: str = ""                         # names the decisions of this spec (adaptive_key)

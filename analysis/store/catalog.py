@@ -112,15 +112,11 @@ class Catalog:
             raise CatalogError(f"results database {str(path)!r} is a directory, not an SQLite file")
         if self.path.exists() and not self.path.is_file():
             raise CatalogError(f"results database {path} is not a regular file")
+        if not create and not self.path.exists():
+            raise CatalogError(f"no results database at {path}")
+        tables = self._check() if self.path.exists() else {}
         if not create:
-            if not self.path.exists():
-                raise CatalogError(f"no results database at {path}")
-            try:
-                with closing(self._connect()) as db:
-                    tables = _tables(db)
-            except sqlite3.DatabaseError as exc:
-                raise CatalogError(f"results database {path} is not an SQLite database ({exc})") from None
-            if not {"realizations", "datasets"} <= tables:
+            if not {"realizations", "datasets"} <= set(tables):
                 raise CatalogError(f"{path} is an SQLite database but not a taprelax catalog (no realizations table)")
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -130,6 +126,35 @@ class Catalog:
             self._add_intensity_columns()
         except sqlite3.DatabaseError as exc:
             raise CatalogError(f"results database {path} is not a usable SQLite database ({exc})") from None
+
+    def _check(self):
+        """{table: [column, ...]} of an existing database file, once it is known to be an
+        SQLite database whose pages are sound (`PRAGMA quick_check`) and whose catalog
+        tables have the columns of SCHEMA; else CatalogError naming the cause and what to do."""
+        try:
+            with closing(self._connect()) as db:
+                found = [r[0] for r in db.execute("PRAGMA quick_check")]
+                tables = {t: _columns(db, t) for t in _tables(db)}
+        except sqlite3.OperationalError as exc:         # locked past the timeout, unreadable
+            raise CatalogError(f"results database {self.path} cannot be opened (sqlite: {exc})") from None
+        except sqlite3.DatabaseError as exc:
+            if "not a database" in str(exc):
+                raise CatalogError(f"results database {self.path} is not an SQLite database ({exc})") from None
+            found = [str(exc)]
+        aside = "move it aside (a new catalog records the runs made from then on)"
+        if found != ["ok"]:
+            raise CatalogError(f"results database {self.path} is damaged (sqlite: {'; '.join(found)[:200]}): recover "
+                               f"what it holds with `sqlite3 {self.path} .recover | sqlite3 NEW.sqlite` and use that, "
+                               f"or {aside}")
+        for table, columns in tables.items():
+            want = _COLUMNS.get(table, columns)
+            extra = [c for c in columns if c not in want and not (table == "realizations" and c in INTENSITY)]
+            missing = [c for c in want if c not in columns]
+            if extra or missing:
+                what = f"a column {extra[0]!r} that taprelax does not write" if extra else f"no column {missing[0]!r}"
+                raise CatalogError(f"{self.path} is not a taprelax catalog: its table {table} has {what}; give the "
+                                   f"catalog the runs wrote, or {aside}")
+        return tables
 
     def _add_intensity_columns(self):
         """The INTENSITY columns, added to a catalog written before they existed (its rows keep NULL)."""
@@ -536,9 +561,19 @@ def intensity_of(ds):
     return out
 
 
+def _columns(db, table):
+    """The column names of `table` in the open database `db`."""
+    return [r[1] for r in db.execute(f'PRAGMA table_info("{table}")')]
+
+
 def _tables(db):
     """The names of the tables in the open database `db`."""
     return {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+
+
+with closing(sqlite3.connect(":memory:")) as _db:
+    _db.executescript(SCHEMA)
+    _COLUMNS = {t: _columns(_db, t) for t in _tables(_db)}      # {table: its columns} of SCHEMA
 
 
 def _listing(names, n=60):
