@@ -128,9 +128,8 @@ class Catalog:
             raise CatalogError(f"results database {path} is not a usable SQLite database ({exc})") from None
 
     def _check(self):
-        """{table: [column, ...]} of an existing database file, once it is known to be an
-        SQLite database whose pages are sound (`PRAGMA quick_check`) and whose catalog
-        tables have the columns of SCHEMA; else CatalogError naming the cause and what to do."""
+        """{table: [column, ...]} of an existing SQLite file whose pages are sound (`PRAGMA quick_check`)
+        and whose tables have SCHEMA's columns; else CatalogError naming the cause and what to do."""
         try:
             with closing(self._connect()) as db:
                 found = [r[0] for r in db.execute("PRAGMA quick_check")]
@@ -237,8 +236,7 @@ class Catalog:
         with closing(self._connect()) as db, db:
             db.execute(f"UPDATE realizations SET status=?, taps_done=?, wall_time=?, code_version=?, checksum=?, "
                        f"reason=?, updated=?, {names} WHERE path=?",
-                       (status, taps_done, wall, code, sha256(path), warning, _now(), *intensity.values(),
-                        self._key(path)))
+                       (status, taps_done, wall, code, sha256(path), warning, _now(), *intensity.values(), self._key(path)))
 
     def failed(self, path, reason, segment=None):
         """Record that the realization `path` failed.
