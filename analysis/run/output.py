@@ -17,6 +17,7 @@ from analysis.config.build import as_scene
 from analysis.config.scene import SceneError
 from analysis.run.chain import mismatch, part_name, parts_dir
 from analysis.store import reading, realization
+from analysis.store.files import name_problem, write_failure
 from analysis.store.realization import RealizationFormatError
 
 
@@ -28,7 +29,8 @@ def check_output(out, scene, seed, taps, resume=False, scene_path=None):
     """Refuse, before any work, an output that would destroy something or could not be
     written: an empty name, the scene file itself, a directory or device, an existing
     file that is not a realization of this scene (unless `resume` continues it), a folder
-    that cannot be written, or attributes netCDF cannot store.
+    that cannot be written, a name that it or the files written beside it cannot have
+    (too long, not UTF-8), or attributes netCDF cannot store.
 
     Parameters
     ----------
@@ -53,6 +55,9 @@ def check_output(out, scene, seed, taps, resume=False, scene_path=None):
     out = Path(out)
     if str(out).endswith(("/", os.sep)) or out.name in ("", ".", ".."):
         raise SceneError(f"--out {out}: names a directory, not a file")
+    problem = name_problem(out)
+    if problem:     # the name as its bytes: one that is not UTF-8 cannot be printed as it is
+        raise SceneError(f"--out {os.fsencode(out).decode(errors='backslashreplace')}: {problem}")
     if scene_path is not None and out.exists() and Path(scene_path).exists() and os.path.samefile(out, scene_path):
         raise SceneError(f"--out {out}: is the scene file itself; choose another output")
     if out.exists():
@@ -133,17 +138,19 @@ def _probe_write(out, scene, seed, taps):
     int64, a value of an odd type) before hours of simulation, not after."""
     n_bins = 1
     ds = realization.build_dataset(scene.mapping, seed, [], np.zeros(n_bins), np.zeros((0, 3)), {}, {}, {}, taps)
-    probe = out.with_name(f".{out.name}.{os.getpid()}.probe.nc")
+    probe = out.with_name(f".taprelax-{os.getpid()}.probe.nc")      # short: any valid --out leaves room for it
     try:
         realization.write_realization(ds, probe)
     except OSError as exc:
-        raise SceneError(f"--out {out}: cannot write in {out.parent or '.'} ({exc.strerror or exc})") from None
+        raise SceneError(f"--out {out}: cannot write in {out.parent or '.'} ({write_failure(exc)})") from None
     except Exception as exc:
         raise SceneError(f"--out {out}: the scene's attributes cannot be stored in netCDF "
                          f"({type(exc).__name__}: {exc})") from None
     finally:
-        if probe.exists():
+        try:
             probe.unlink()
+        except OSError:                  # never written
+            pass
 
 
 def write_or_keep(ds, out, run):
@@ -167,10 +174,13 @@ def write_or_keep(ds, out, run):
         realization.write_realization(ds, out)
         return
     except Exception as exc:
-        problem = f"{type(exc).__name__}: {exc}"
+        problem = write_failure(exc)
     first, last = reading.first_tap(ds), reading.taps_done(ds)
+    elsewhere = Path(tempfile.gettempdir()) / f"taprelax-kept-{os.getpid()}-{out.name}"
+    if name_problem(elsewhere):
+        elsewhere = elsewhere.with_name(f"taprelax-kept-{os.getpid()}.nc")
     places = [(parts_dir(out) / part_name(first, last), " (run the same command with --resume to write it)"),
-              (Path(tempfile.gettempdir()) / f"taprelax-kept-{os.getpid()}-{out.name}", "")]
+              (elsewhere, "")]
     for place, how in places:
         try:
             realization.write_realization(ds, place)

@@ -9,7 +9,11 @@ temporary files of the target that it finds are stale (their writer was killed):
 it removes them; `clean_stale_tmp` does the same for a whole folder, skipping
 targets whose lock a live writer holds.  A damaged file is never deleted but set
 aside (`set_aside`: renamed to NAME.corrupt-TIME).
+
+A write that fails says its real cause (`write_failure`): a netCDF "HDF error" on a
+full file system is the full file system.
 """
+import errno
 import os
 import re
 import shutil
@@ -47,18 +51,145 @@ def atomic(path, write):
     ------
     OutputBusy
         When another process holds the lock of `path`.
+    OSError
+        ENOSPC when the write failed on a full file system, whatever netCDF said.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with (nullcontext() if os.path.abspath(lock_path(path)) in _HELD else locked(path)):
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
+        tmp = _tmp_of(path)
         _remove_tmp_of(path, keep=tmp)
         try:
             write(tmp)
             os.replace(tmp, path)
+        except Exception as exc:
+            full = _out_of_space(exc, tmp.parent)      # seen while the temporary file still fills the disk
+            _release(tmp)
+            if full is None:
+                raise
+            raise full from exc
         finally:
             if tmp.exists():
                 tmp.unlink()
+
+
+def _release(tmp):
+    """Let go of a temporary file that a failed netCDF write left open.
+
+    When HDF5 fails to close a file (a full disk), it keeps its descriptor open for the
+    rest of the process, and the file's space with it, even once removed.  Each such
+    descriptor is pointed at /dev/null instead (never closed: HDF5 may still write to it),
+    so the space is freed.  Linux only (/proc/self/fd); elsewhere nothing happens."""
+    try:
+        target = os.path.realpath(tmp)
+        fds = os.listdir("/proc/self/fd")
+    except OSError:
+        return
+    for fd in fds:
+        try:
+            if os.readlink(f"/proc/self/fd/{fd}") != target:
+                continue
+            null = os.open(os.devnull, os.O_RDWR)
+            try:
+                os.dup2(null, int(fd))
+            finally:
+                os.close(null)
+        except (OSError, ValueError):
+            continue
+
+
+def _tmp_of(path, pid=None):
+    """The temporary file `atomic` writes `path` to (this process's, or process `pid`'s)."""
+    return path.with_name(f".{path.name}.{os.getpid() if pid is None else pid}.tmp{path.suffix}")
+
+
+_FULL_BELOW = 1 << 20      # bytes available under which a failed write is taken as a full file system
+
+
+def _out_of_space(exc, folder):
+    """The OSError(ENOSPC) behind a failed write, or None.
+
+    netCDF reports a full file system as "NetCDF: HDF error" (a RuntimeError), or, when it
+    cannot even create the file, as "Permission denied" in a folder that may be written,
+    without the errno; so such a write that fails while less than a MiB is available in
+    its folder is taken as one."""
+    if isinstance(exc, OSError) and not (exc.errno in (errno.EACCES, errno.EPERM) and os.access(folder, os.W_OK)):
+        return None
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return None
+    if st.f_bavail * st.f_frsize >= _FULL_BELOW:
+        return None
+    return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(folder))
+
+
+def write_failure(exc):
+    """The cause of a failed write, in words, for a message.
+
+    Parameters
+    ----------
+    exc : Exception
+        What the write raised.
+
+    Returns
+    -------
+    str
+        The operating system's reason for an OSError ("no space left on device"), else
+        the exception's type and message.
+    """
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror[:1].lower() + exc.strerror[1:]
+    return f"{type(exc).__name__}: {exc}"
+
+
+_MAX_PID_DIGITS = 7        # Linux's pid_max is at most 2^22: pids have at most 7 digits
+
+
+def name_problem(path):
+    """Why the files a write of `path` makes cannot be named, or None.
+
+    Beside `path` a write makes its temporary file (`.NAME.PID.tmpSUFFIX`) and its lock
+    (`.NAME.lock`); a run also makes its progress folder (`NAME.parts`).  Each must be
+    a valid file name: at most the file system's limit of bytes per name, and a name
+    netCDF can encode (UTF-8).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to be written.
+
+    Returns
+    -------
+    str or None
+        The reason, worded to follow the path; None when every name is valid.
+    """
+    path = Path(path)
+    try:
+        os.path.abspath(path).encode("utf-8")
+    except UnicodeEncodeError:
+        return "is not valid UTF-8, which netCDF needs for a file's path: choose a name in UTF-8"
+    name = path.name
+    made = [_tmp_of(path, "9" * _MAX_PID_DIGITS).name, lock_path(path).name, name + ".parts"]
+    longest = max(len(os.fsencode(m)) for m in made)
+    limit = _name_max(path.parent)
+    if longest > limit:
+        size = len(os.fsencode(name))
+        return (f"is a name of {size} bytes; the files written beside it (its temporary file, lock and "
+                f"progress folder) add up to {longest - size} bytes to it, past this file system's limit of "
+                f"{limit} bytes per name: choose a name of at most {limit - (longest - size)} bytes")
+    return None
+
+
+def _name_max(folder):
+    """The file system's limit of bytes per file name in `folder` (or its nearest existing parent)."""
+    folder = Path(os.path.abspath(folder))
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    try:
+        return os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        return 255
 
 
 def _remove_tmp_of(path, keep=None):
@@ -273,10 +404,13 @@ def locked(path):
         if same:
             break
         os.close(fd)
-    os.ftruncate(fd, 0)
-    os.write(fd, f"{os.getpid()}\n".encode())
     _HELD.add(os.path.abspath(lock))
     try:
+        try:                 # the holder's pid, for the message of a run that finds the lock held
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+        except OSError:      # a full disk: the lock holds all the same
+            pass
         yield
     finally:
         _HELD.discard(os.path.abspath(lock))
