@@ -30,7 +30,8 @@ def check_output(out, scene, seed, taps, resume=False, scene_path=None):
     written: an empty name, the scene file itself, a directory or device, an existing
     file that is not a realization of this scene (unless `resume` continues it), a folder
     that cannot be written, a name that it or the files written beside it cannot have
-    (too long, not UTF-8), or attributes netCDF cannot store.
+    (too long, not UTF-8), a progress folder OUT.parts that is not a folder, or
+    attributes netCDF cannot store.
 
     Parameters
     ----------
@@ -71,6 +72,10 @@ def check_output(out, scene, seed, taps, resume=False, scene_path=None):
     parent = out.parent
     if parent.exists() and not parent.is_dir():
         raise SceneError(f"--out {out}: {parent} is not a directory")
+    pdir = parts_dir(out)
+    if pdir.exists() and not pdir.is_dir():
+        raise SceneError(f"--out {out}: {pdir} exists and is not a folder, but a run saves its progress there; "
+                         "move it away or choose another --out")
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

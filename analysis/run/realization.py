@@ -13,7 +13,8 @@ whatever the number of taps done.  The records also stay in memory (a few
 hundred bytes a tap), so when all taps are done `out` is written from them in
 one go and the parts are removed; parts are read back only when a run resumes
 from them.  A run that fails or is killed keeps its parts: `--resume`
-continues from the last one.
+continues from the last one.  A progress save that fails costs only itself (the run
+goes on, its taps in memory).
 
 An output may cover only taps first_tap..taps (a workflow `Segment`): it then
 starts from the state at the end of `start_from`, the part before it.
@@ -33,7 +34,10 @@ from analysis.run.chain import earlier_part, find_chain, incompatibility, mismat
     parts_dir
 from analysis.run.output import RunFailed, remove, write_failed, write_or_keep
 from analysis.store import reading, realization
+from analysis.store.files import write_failure
 from analysis.store.realization import RealizationFormatError
+
+RETRY_SECONDS = 60.0      # the least wait, in s of wall time, before a progress save that failed is retried
 
 
 @dataclass(frozen=True)
@@ -90,6 +94,7 @@ class Realization:
         self.chain = []            # parts of earlier runs holding taps first_tap .. run_from - 1
         self.written = []          # parts this run saved (its records stay in memory too)
         self.state_before_failure = None   # (positions, checkpoint) before a tap that failed
+        self.save_failed = False           # a progress save of this run failed (said once)
         self.next_tap = self.first_tap
         self._fresh()
 
@@ -208,6 +213,27 @@ class Realization:
         self.written.append(path)
         self.saved = len(self.records)
 
+    def save_progress(self):
+        """Save progress (`save_part`); a save that fails costs nothing but itself.
+
+        The run goes on with its taps in memory; the first failure of a run is said
+        once on stderr, with its cause, and a later save retries from the last saved tap.
+
+        Returns
+        -------
+        bool
+            Whether the taps done are saved."""
+        try:
+            self.save_part()
+            return True
+        except Exception as exc:
+            if not self.save_failed:
+                print(f"taprelax: warning: could not save progress in {parts_dir(self.out)}/ "
+                      f"({write_failure(exc)}); the run goes on with its taps in memory and retries "
+                      f"the save every {RETRY_SECONDS:g} s or more", file=sys.stderr)
+            self.save_failed = True
+            return False
+
     def result(self, reason=None):
         """The whole output: the parts of earlier runs (read once) and this run's taps.
 
@@ -240,7 +266,7 @@ class Realization:
             t0 = time.perf_counter()
             diag = self.sim.prepare(stage_rng(self.seed, 0))
             self._record(0, diag, time.perf_counter() - t0)
-        last_save = time.perf_counter()
+        last_save, wait = time.perf_counter(), checkpoint_seconds
         bar = progress(total=self.taps - self.first_tap, initial=self.next_tap - self.first_tap) if progress else None
         for k in range(self.next_tap, self.taps + 1):
             before = (self.sim.positions_in_d().copy(), self.sim.checkpoint())
@@ -264,8 +290,8 @@ class Realization:
             if bar:
                 bar.update(1)
                 bar.set_postfix(nu=f"{self.records[-1]['nu']:.4f}")
-            if time.perf_counter() - last_save > checkpoint_seconds and k < self.taps:
-                self.save_part()
+            if time.perf_counter() - last_save > wait and k < self.taps:
+                wait = checkpoint_seconds if self.save_progress() else max(checkpoint_seconds, RETRY_SECONDS)
                 last_save = time.perf_counter()
         if bar:
             bar.close()
