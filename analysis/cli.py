@@ -1,6 +1,7 @@
 """The `taprelax` command line."""
 import argparse
 import sys
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 from analysis.config import scene as scenes
@@ -65,8 +66,7 @@ def _simulate(args):
     sc, bed = bed_provenance(sc)   # a bed read from a file: which file (SHA-256), tap, model, conversion
     _check_memory(sc, taps, args.scene)
     check_output(args.out, sc, seed, taps, resume=args.resume, scene_path=args.scene)
-    _terminate_cleanly()
-    with locked(args.out):
+    with _terminate_cleanly(), locked(args.out):
         _run(args, sc, seed, taps, bed, segment, entry)
 
 
@@ -75,15 +75,33 @@ class Terminated(BaseException):
     output's lock and temporary files are removed and the catalog says what happened."""
 
 
+@contextmanager
 def _terminate_cleanly():
+    """While a run runs, the first SIGTERM raises Terminated and the first SIGINT
+    KeyboardInterrupt; a later one is ignored, so that the run, already stopping, saves its
+    completed taps once (a signal during a write waits for it: analysis.store.files.signals_held).
+    The handlers before are restored at the end."""
     import signal
+    stopping = []
 
     def handler(signum, frame):
+        if stopping:
+            return
+        stopping.append(signum)
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
         raise Terminated(f"terminated by signal {signum} (SIGTERM)")
+    before = {}
     try:
-        signal.signal(signal.SIGTERM, handler)
-    except ValueError:              # not the main thread: keep the default
+        for s in (signal.SIGTERM, signal.SIGINT):
+            before[s] = signal.signal(s, handler)
+    except ValueError:              # not the main thread: keep the defaults
         pass
+    try:
+        yield
+    finally:
+        for s, h in before.items():
+            signal.signal(s, signal.SIG_DFL if h is None else h)
 
 
 def _check_memory(sc, taps, what):
@@ -117,23 +135,28 @@ def _run(args, sc, seed, taps, bed, segment, entry):
         cat = Catalog(entry.catalog)
         cat.start(realization_path, sc.mapping, seed, total, sweep=entry.sweep,
                   swept=list(entry.swept), taps_done=segment.first_tap - 1)
+    from analysis.store.files import signals_held
     try:
         ds = simulate(sc, seed, taps, args.out, resume=args.resume, segment=segment,
                       checkpoint_seconds=args.checkpoint_seconds, progress=progress_bar(), bed=bed)
     except BaseException as exc:
-        if cat:
-            cat.failed(realization_path, f"{type(exc).__name__}: {exc}", segment=args.out)
+        written = getattr(exc, "written", None)       # stopped by a signal once the output was written
+        if written is not None:
+            _say_written(exc, args.out, written)
+            with signals_held(act=False):
+                _record(cat, args.out, realization_path, entry, written)
+        elif cat:
+            with signals_held(act=False):
+                cat.failed(realization_path, f"{type(exc).__name__}: {exc}", segment=args.out)
+        raise
+    try:
+        with signals_held():          # the catalog says what the file holds before a signal is acted on
+            _record(cat, args.out, realization_path, entry, ds)
+    except BaseException as exc:
+        if not isinstance(exc, Exception):
+            _say_written(exc, args.out, ds)
         raise
     failed = ds.attrs["status"] == "failed"
-    if cat:
-        cat.record_file(args.out)          # its SHA-256: a later run tells a modified or truncated file
-        if failed:
-            own = not str(ds.attrs.get("reason", "")).startswith("the segment before failed")
-            cat.failed(realization_path, ds.attrs["reason"], segment=args.out if own else None)
-        elif entry.realization:
-            cat.progress(realization_path, int(ds.attrs["taps_done"]))
-        else:
-            cat.complete(args.out)
     nu = ds["nu"].values
     wall = float(ds["wall_time"].values.sum())
     span = f"taps={ds.attrs['first_tap']}..{ds.attrs['taps_done']}"
@@ -141,6 +164,27 @@ def _run(args, sc, seed, taps, bed, segment, entry):
     print(f"{args.out}: {sc.model} N={sc.n_particles} seed={seed} {span} "
           + (f"nu({ds.attrs['first_tap']})={nu[0]:.4f} nu({ds.attrs['taps_done']})={nu[-1]:.4f} " if len(nu) else "")
           + f"wall={wall:.1f}s{state}")
+
+
+def _record(cat, out, realization_path, entry, ds):
+    """Record a written run in the catalog (None: no catalog)."""
+    if not cat:
+        return
+    cat.record_file(out)          # its SHA-256: a later run tells a modified or truncated file
+    if ds.attrs["status"] == "failed":
+        own = not str(ds.attrs.get("reason", "")).startswith("the segment before failed")
+        cat.failed(realization_path, ds.attrs["reason"], segment=out if own else None)
+    elif entry.realization:
+        cat.progress(realization_path, int(ds.attrs["taps_done"]))
+    else:
+        cat.complete(out)
+
+
+def _say_written(exc, out, ds):
+    """Note on a signal acted on after the run's end that its output is written."""
+    exc.add_note(f"{out} is written (taps {ds.attrs['first_tap']}..{ds.attrs['taps_done']}, "
+                 f"status {ds.attrs['status']})")
+    exc.resumable = None
 
 
 def _combine(args):
@@ -415,13 +459,17 @@ def main(argv=None):
     except _configuration_errors() as exc:
         _say("error", exc)
         return 2
-    except KeyboardInterrupt as exc:
-        print("; ".join(["taprelax: interrupted", *getattr(exc, "__notes__", [])]), file=sys.stderr)
-        return 130
-    except Terminated as exc:
-        kept = getattr(exc, "__notes__", None)
-        _say("run failed", "; ".join([str(exc), *(kept or [])]) + "; the output's lock is released: rerun the "
-             + ("same command with --resume" if kept else "same command (with --resume to continue saved progress)"))
+    except (KeyboardInterrupt, Terminated) as exc:
+        # what is kept (the notes) and what to do: True: the notes say to continue with --resume;
+        # False: nothing is kept; None: the output was written before the signal was acted on
+        resumable = getattr(exc, "resumable", False)
+        then = {None: ["nothing to rerun"], False: ["rerun the same command"], True: []}[resumable]
+        if isinstance(exc, KeyboardInterrupt):
+            said = [*getattr(exc, "__notes__", []), *(then if hasattr(exc, "resumable") else [])]
+            print("; ".join(["taprelax: interrupted", *said]), file=sys.stderr)
+            return 130
+        _say("run failed", "; ".join([str(exc), *getattr(exc, "__notes__", []), "the output's lock is released",
+                                      *then]))
         return 143
     except Exception as exc:
         from analysis.run.output import RunFailed

@@ -1,14 +1,60 @@
-"""Faults in the write windows of a run lose nothing: a progress save that fails costs
-only itself, and a failed or impossible write names its real cause."""
+"""Faults in the write windows of a run lose nothing: a progress save that fails costs only
+itself; SIGINT and SIGTERM during the final write, a progress save or the save made on
+an interrupt wait for the write; and a failed or impossible write names its real cause."""
 import errno
+import json
 import os
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
 
+import analysis
 from hostile_helpers import MC_TINY, cli, scene  # noqa: F401 (fixtures)
+
+TREE = Path(analysis.__file__).resolve().parent.parent      # the tree under test: the driver imports it
+
+# Runs `taprelax ARGS` in a fresh process that sends itself the signals of
+# $TAPRELAX_TEST_SIGNALS, one after the other, at set moments: when tap K draws its random
+# numbers ({"at": "tap", "match": K}) or when a netCDF file whose (temporary) name starts
+# with MATCH begins to be written ({"at": "write", "match": MATCH}).  After each signal the
+# process sleeps 0.2 s where it is, so the signal lands inside that window, not near it.
+DRIVER = r"""
+import json, os, signal, sys, time
+import xarray as xr
+import analysis.run.realization as run
+steps = json.loads(os.environ["TAPRELAX_TEST_SIGNALS"])
+def fire(at, key):
+    if steps and steps[0]["at"] == at and (key == steps[0]["match"] if at == "tap" else
+                                           str(key).startswith(steps[0]["match"])):
+        os.kill(os.getpid(), getattr(signal, steps.pop(0)["signal"]))
+        time.sleep(0.2)
+real_rng, real_write = run.stage_rng, xr.Dataset.to_netcdf
+def stage_rng(seed, k):
+    fire("tap", k)
+    return real_rng(seed, k)
+def to_netcdf(self, path, *args, **kwargs):
+    fire("write", os.path.basename(str(path)))
+    return real_write(self, path, *args, **kwargs)
+run.stage_rng, xr.Dataset.to_netcdf = stage_rng, to_netcdf
+from analysis.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def signalled(out, taps, steps, *extra):
+    """Run mc_tiny to `taps` into `out` in a process that signals itself at `steps`: (rc, stderr)."""
+    env = dict(os.environ, TAPRELAX_TEST_SIGNALS=json.dumps(steps))
+    proc = subprocess.run([sys.executable, "-c", DRIVER, "simulate", str(MC_TINY), "--taps", str(taps),
+                           "--out", str(out), *extra], cwd=TREE, env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert not steps or proc.returncode != 0, proc.stderr
+    return proc.returncode, proc.stderr
 
 
 @pytest.fixture(scope="module")
@@ -19,6 +65,75 @@ def uninterrupted(tmp_path_factory):
     assert main(["simulate", str(MC_TINY), "--taps", "5", "--out", str(out)]) == 0
     with xr.open_dataset(out) as ds:
         return ds["nu"].values.copy()
+
+
+def resumed_to_5(capsys, out, uninterrupted):
+    """--resume continues what was kept to tap 5, and its nu is the uninterrupted run's, bit for bit."""
+    rc, err = cli(capsys, "simulate", MC_TINY, "--taps", "5", "--out", out, "--resume")
+    assert rc == 0, err
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["status"] == "complete" and ds["nu"].values.tobytes() == uninterrupted.tobytes()
+    assert not Path(f"{out}.parts").exists()
+
+
+def parts_of(out):
+    return sorted(p.name for p in Path(f"{out}.parts").glob("*.nc"))
+
+
+# --- signals in the write windows -------------------------------------------------------------
+
+@pytest.mark.parametrize("sig, rc", [("SIGTERM", 143), ("SIGINT", 130)])
+def test_a_signal_during_the_final_write_waits_for_it(capsys, tmp_path, uninterrupted, sig, rc):
+    from analysis.store.catalog import Catalog
+    out, db = tmp_path / "r.nc", tmp_path / "catalog.sqlite"
+    code, err = signalled(out, 3, [{"at": "write", "match": ".r.nc.", "signal": sig}],
+                          "--checkpoint-seconds", "inf", "--catalog", db)
+    assert code == rc, err
+    assert list(Catalog(db).realizations()["status"]) == ["complete"]      # as the file is
+    assert f"{out} is written (taps 0..3, status complete)" in err and "nothing to rerun" in err, err
+    assert "saved progress" not in err and "--resume" not in err, err
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["status"] == "complete" and ds.sizes["tap"] == 4
+        assert ds["nu"].values.tobytes() == uninterrupted[:4].tobytes()
+    assert not Path(f"{out}.parts").exists() and not list(tmp_path.glob(".r.nc*"))
+    resumed_to_5(capsys, out, uninterrupted)
+
+
+@pytest.mark.parametrize("second", ["SIGTERM", "SIGINT"])
+def test_a_second_signal_during_the_save_on_an_interrupt_waits_for_it(capsys, tmp_path, uninterrupted, second):
+    """SIGTERM in tap 3 saves taps 0..2; a second signal in the middle of that save is ignored
+    until the part is in place, and the message names it."""
+    out = tmp_path / "r.nc"
+    code, err = signalled(out, 5, [{"at": "tap", "match": 3, "signal": "SIGTERM"},
+                                   {"at": "write", "match": ".taps~0-2.nc.", "signal": second}],
+                          "--checkpoint-seconds", "inf")
+    assert code == 143, err
+    assert parts_of(out) == ["taps~0-2.nc"] and not out.exists()
+    assert f"the completed taps 0..2 are kept in {out}.parts/ (continue with --resume)" in err, err
+    assert "saved progress" not in err, err
+    resumed_to_5(capsys, out, uninterrupted)
+
+
+def test_a_sigterm_during_a_progress_save_keeps_the_taps_being_saved(capsys, tmp_path, uninterrupted):
+    out = tmp_path / "r.nc"
+    code, err = signalled(out, 5, [{"at": "write", "match": ".taps~0-1.nc.", "signal": "SIGTERM"}],
+                          "--checkpoint-seconds", "0")
+    assert code == 143, err
+    assert parts_of(out) == ["taps~0-1.nc"] and "the completed taps 0..1 are kept in" in err, err
+    with xr.open_dataset(Path(f"{out}.parts") / "taps~0-1.nc") as ds:
+        assert ds.attrs["status"] == "partial" and ds["nu"].values.tobytes() == uninterrupted[:2].tobytes()
+    resumed_to_5(capsys, out, uninterrupted)
+
+
+def test_an_interrupt_before_any_tap_is_kept_says_so(tmp_path):
+    """A SIGTERM while the bed is poured (tap 0) keeps nothing, and the message does not
+    offer saved progress to continue."""
+    out = tmp_path / "r.nc"
+    code, err = signalled(out, 3, [{"at": "tap", "match": 0, "signal": "SIGTERM"}])
+    assert code == 143, err
+    assert "no completed tap is kept" in err and "rerun the same command" in err, err
+    assert "--resume" not in err and "saved progress" not in err, err
+    assert not out.exists() and not parts_of(out)
 
 
 # --- a progress save that fails costs nothing but itself --------------------------------------

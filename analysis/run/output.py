@@ -192,8 +192,10 @@ def write_or_keep(ds, out, run):
         except Exception:
             continue
         run.chain = [p for p in run.chain if Path(p) != place]   # not to be removed
-        raise RunFailed(f"could not write {out} ({problem}); the finished result (taps {first}..{last}) "
-                        f"is kept in {place}{how}")
+        failed = RunFailed(f"could not write {out} ({problem}); the finished result (taps {first}..{last}) "
+                           f"is kept in {place}{how}")
+        failed.resumable = bool(how)
+        raise failed
     raise RunFailed(f"could not write {out} ({problem}), nor keep the result anywhere else")
 
 

@@ -14,7 +14,8 @@ hundred bytes a tap), so when all taps are done `out` is written from them in
 one go and the parts are removed; parts are read back only when a run resumes
 from them.  A run that fails or is killed keeps its parts: `--resume`
 continues from the last one.  A progress save that fails costs only itself (the run
-goes on, its taps in memory).
+goes on, its taps in memory); an interrupt saves the taps since the last save first,
+and a signal during any of these writes waits for it (analysis.store.files.signals_held).
 
 An output may cover only taps first_tap..taps (a workflow `Segment`): it then
 starts from the state at the end of `start_from`, the part before it.
@@ -34,7 +35,7 @@ from analysis.run.chain import earlier_part, find_chain, incompatibility, mismat
     parts_dir
 from analysis.run.output import RunFailed, remove, write_failed, write_or_keep
 from analysis.store import reading, realization
-from analysis.store.files import write_failure
+from analysis.store.files import signals_held, write_failure
 from analysis.store.realization import RealizationFormatError
 
 RETRY_SECONDS = 60.0      # the least wait, in s of wall time, before a progress save that failed is retried
@@ -95,6 +96,7 @@ class Realization:
         self.written = []          # parts this run saved (its records stay in memory too)
         self.state_before_failure = None   # (positions, checkpoint) before a tap that failed
         self.save_failed = False           # a progress save of this run failed (said once)
+        self.unsaved_because = None        # why the taps done could not be saved when the run stopped
         self.next_tap = self.first_tap
         self._fresh()
 
@@ -113,9 +115,9 @@ class Realization:
         series = self.sim.time_series() if isinstance(self.sim, RecordsTimeSeries) else None
         if series is not None:
             rec["series_time"], rec["series_nu"] = series["t"], series["nu"]
-        self.records.append(rec)
         if k in self.wanted_snapshots:
             self.snapshots[k] = pos.copy()
+        self.records.append(rec)
         self.next_tap = k + 1
 
     def continue_from(self, chain):
@@ -202,16 +204,20 @@ class Realization:
         """Write the taps since the last save, and the state, as a part: constant work per
         save whatever the taps done (the records stay in memory for the final write).
 
+        SIGINT and SIGTERM are held until the part is written and counted as saved
+        (analysis.store.files.signals_held), so that a signal never costs the taps being saved.
+
         Parameters
         ----------
         state : tuple, optional
             As for `dataset`."""
-        if len(self.records) == self.saved:
-            return
-        path = parts_dir(self.out) / part_name(self.run_from + self.saved, self.next_tap - 1)
-        realization.write_realization(self.dataset(state, since=self.saved), path)
-        self.written.append(path)
-        self.saved = len(self.records)
+        with signals_held():
+            if len(self.records) == self.saved:
+                return
+            path = parts_dir(self.out) / part_name(self.run_from + self.saved, self.next_tap - 1)
+            realization.write_realization(self.dataset(state, since=self.saved), path)
+            self.written.append(path)
+            self.saved = len(self.records)
 
     def save_progress(self):
         """Save progress (`save_part`); a save that fails costs nothing but itself.
@@ -233,6 +239,34 @@ class Realization:
                       f"the save every {RETRY_SECONDS:g} s or more", file=sys.stderr)
             self.save_failed = True
             return False
+
+    def kept(self):
+        """What of this realization is on disk for --resume: (note, resumable).
+
+        Returns
+        -------
+        tuple
+            (str, bool): which completed taps are kept where, and whether a rerun with
+            --resume continues them."""
+        last = self.run_from + self.saved - 1
+        places = [str(p) for p in self.chain if parts_dir(self.out) != Path(p).parent]
+        if self.written or len(places) < len(self.chain):
+            places.append(f"{parts_dir(self.out)}/")
+        done = self.next_tap - 1
+        lost = (f"; taps {last + 1}..{done} could not be saved ({self.unsaved_because})"
+                if self.unsaved_because and done > last else "")
+        if not places:
+            return f"no completed tap is kept{lost}", False
+        return (f"the completed taps {self.first_tap}..{last} are kept in {' and '.join(places)} "
+                f"(continue with --resume){lost}"), True
+
+    def _keep(self, state):
+        """Save the completed taps when a run stops (`save_part`); a save that fails is recorded
+        for `kept`, not raised over the reason the run stopped."""
+        try:
+            self.save_part(state)
+        except Exception as exc:
+            self.unsaved_because = write_failure(exc)
 
     def result(self, reason=None):
         """The whole output: the parts of earlier runs (read once) and this run's taps.
@@ -270,29 +304,29 @@ class Realization:
         bar = progress(total=self.taps - self.first_tap, initial=self.next_tap - self.first_tap) if progress else None
         for k in range(self.next_tap, self.taps + 1):
             before = (self.sim.positions_in_d().copy(), self.sim.checkpoint())
-            t0 = time.perf_counter()
             try:
+                t0 = time.perf_counter()
                 diag = self.sim.tap(k, stage_rng(self.seed, k))
+                self._record(k, diag, time.perf_counter() - t0)
+                if bar:
+                    bar.update(1)
+                    bar.set_postfix(nu=f"{self.records[-1]['nu']:.4f}")
+                if time.perf_counter() - last_save > wait and k < self.taps:
+                    wait = checkpoint_seconds if self.save_progress() else max(checkpoint_seconds, RETRY_SECONDS)
+                    last_save = time.perf_counter()
             except Exception:
                 # keep every completed tap: they and the state before the failing one become a part
-                self.state_before_failure = before
-                self.save_part(before)
+                self.state_before_failure = before if self.next_tap == k else None
+                self._keep(self.state_before_failure)
                 raise
             except BaseException as exc:
                 # interrupted (Ctrl-C, a scheduler's SIGTERM at its time limit): the taps done since
-                # the last progress save are kept the same way, for --resume
-                self.save_part(before)
-                if self.written:
-                    exc.add_note(f"the completed taps {self.first_tap}..{k - 1} are kept in "
-                                 f"{parts_dir(self.out)}/ (continue with --resume)")
+                # the last progress save are kept the same way, for --resume; a second signal
+                # meanwhile does not cut the save short
+                with signals_held(act=False):
+                    self._keep(before if self.next_tap == k else None)
+                stopped_with(exc, *self.kept())
                 raise
-            self._record(k, diag, time.perf_counter() - t0)
-            if bar:
-                bar.update(1)
-                bar.set_postfix(nu=f"{self.records[-1]['nu']:.4f}")
-            if time.perf_counter() - last_save > wait and k < self.taps:
-                wait = checkpoint_seconds if self.save_progress() else max(checkpoint_seconds, RETRY_SECONDS)
-                last_save = time.perf_counter()
         if bar:
             bar.close()
 
@@ -374,26 +408,66 @@ def simulate(scene, seed, taps, out, *, resume=False, segment=WHOLE, checkpoint_
             realization.write_realization(ds, out)
             return ds
     chain = find_chain(candidates, scene, seed, first_tap, taps)
-    if chain:
-        r.continue_from(chain)
-    elif upstream is not None:
-        r.restore_state(upstream, start_from)
     try:
+        if chain:
+            r.continue_from(chain)
+        elif upstream is not None:
+            r.restore_state(upstream, start_from)
         if start_from is not None and upstream is None and not chain:
             r.catch_up(earlier)
         r.run(progress=progress, checkpoint_seconds=checkpoint_seconds)
     except Exception as exc:
         reason = f"{type(exc).__name__}: {exc}"
         if not record_failure:
-            where = f"; the completed taps are kept in {pdir}/ (continue with --resume)" if r.written else ""
-            raise RunFailed(f"{reason}{where}") from exc
+            note, resumable = r.kept()
+            raise RunFailed(f"{reason}; {note}" if resumable or r.unsaved_because else reason) from exc
         return write_failed(r, out, reason)
-    ds = r.result()
-    write_or_keep(ds, out, r)
-    remove(r.chain + r.written, keep=out)
-    remove(superseded, keep=out)
-    if pdir.is_dir() and not any(pdir.iterdir()):
-        pdir.rmdir()
+    except BaseException as exc:
+        if not hasattr(exc, "resumable"):       # stopped before its first tap: the earlier files are kept
+            stopped_with(exc, *(r.kept() if r.chain or not candidates else
+                                (f"{', '.join(map(str, candidates))} are kept (continue with --resume)", True)))
+        raise
+    written = False
+    try:
+        with signals_held():          # a signal now is acted on once the output is written and the parts removed
+            ds = r.result()
+            write_or_keep(ds, out, r)
+            written = True
+            remove(r.chain + r.written, keep=out)
+            remove(superseded, keep=out)
+            if pdir.is_dir() and not any(pdir.iterdir()):
+                pdir.rmdir()
+    except BaseException as exc:
+        if isinstance(exc, Exception):
+            raise
+        if written:
+            exc.written = ds                   # the command line records it, then stops
+        elif isinstance(exc.__context__, RunFailed):    # the write failed, and its result is kept
+            stopped_with(exc, str(exc.__context__), getattr(exc.__context__, "resumable", False))
+        else:                                  # before the write began: keep the taps not saved yet
+            with signals_held(act=False):
+                r._keep(None)
+            stopped_with(exc, *r.kept())
+        raise
     return ds
+
+
+def stopped_with(exc, note, resumable):
+    """Say on an interrupt what of the run is kept.
+
+    Parameters
+    ----------
+    exc : BaseException
+        The interrupt (KeyboardInterrupt, or the command line's Terminated).
+    note : str
+        Which completed taps are kept where (`Realization.kept`).
+    resumable : bool
+        Whether a rerun with --resume continues them (set as `exc.resumable`).
+
+    Returns
+    -------
+    None"""
+    exc.add_note(note)
+    exc.resumable = resumable
 
 

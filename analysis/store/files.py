@@ -10,6 +10,9 @@ it removes them; `clean_stale_tmp` does the same for a whole folder, skipping
 targets whose lock a live writer holds.  A damaged file is never deleted but set
 aside (`set_aside`: renamed to NAME.corrupt-TIME).
 
+A write is never cut short by SIGINT or SIGTERM: `atomic` holds them while it writes
+(`signals_held`) and acts on them once the file is in place, so a signal at any moment
+leaves the file either complete or absent, and a write that was started is finished.
 A write that fails says its real cause (`write_failure`): a netCDF "HDF error" on a
 full file system is the full file system.
 """
@@ -17,7 +20,9 @@ import errno
 import os
 import re
 import shutil
+import signal
 import sys
+import threading
 import time
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
@@ -38,7 +43,8 @@ def atomic(path, write):
     """Write a file atomically: write(tmp) for a temporary path beside `path`, then rename it.
 
     Runs under the lock of `path` (unless this process holds it already) and first
-    removes the stale temporary files of `path` that killed writers left.
+    removes the stale temporary files of `path` that killed writers left.  SIGINT and
+    SIGTERM wait until the file is in place (`signals_held`).
 
     Parameters
     ----------
@@ -56,7 +62,7 @@ def atomic(path, write):
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with (nullcontext() if os.path.abspath(lock_path(path)) in _HELD else locked(path)):
+    with signals_held(), (nullcontext() if os.path.abspath(lock_path(path)) in _HELD else locked(path)):
         tmp = _tmp_of(path)
         _remove_tmp_of(path, keep=tmp)
         try:
@@ -190,6 +196,68 @@ def _name_max(folder):
         return os.pathconf(folder, "PC_NAME_MAX")
     except (OSError, ValueError):
         return 255
+
+
+class _Held:
+    """The state of `signals_held` in this process: how deep, what arrived meanwhile."""
+    depth = 0
+    pending = []
+
+
+HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def signals_held(act=True):
+    """Hold SIGINT and SIGTERM while a file is written, so that no write is cut short.
+
+    A signal that arrives meanwhile is recorded; when the outermost hold ends it is
+    handed to the handler it would have reached (Ctrl-C's KeyboardInterrupt, the
+    command line's Terminated), or, with `act` False, dropped: a run that is already
+    stopping saves what it has and stops once.  Holding costs a few system calls per
+    write, none per tap.  Outside the main thread signals are not held (Python delivers
+    them to the main thread only).
+
+    Parameters
+    ----------
+    act : bool
+        Act on a signal that arrived while held when the hold ends.
+
+    Yields
+    ------
+    None
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    if _Held.depth:                 # inside an outer hold: it acts on what arrives
+        _Held.depth += 1
+        try:
+            yield
+        finally:
+            _Held.depth -= 1
+        return
+    before = {}
+    _Held.depth, _Held.pending = 1, []
+    try:
+        for s in HELD_SIGNALS:
+            before[s] = signal.signal(s, lambda signum, frame: _Held.pending.append(signum))
+        yield
+    finally:
+        for s, handler in before.items():
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)
+        _Held.depth = 0
+        pending, _Held.pending = _Held.pending, []
+        if pending and act:
+            _act_on(pending[0], before.get(pending[0], signal.SIG_DFL))
+
+
+def _act_on(signum, handler):
+    """Deliver a held signal to the handler it would have reached."""
+    if callable(handler):
+        handler(signum, None)
+    elif handler == signal.SIG_DFL:
+        signal.raise_signal(signum)        # the default: end the process as the signal would have
 
 
 def _remove_tmp_of(path, keep=None):
