@@ -97,12 +97,16 @@ class Realization:
         self.state_before_failure = None   # (positions, checkpoint) before a tap that failed
         self.save_failed = False           # a progress save of this run failed (said once)
         self.unsaved_because = None        # why the taps done could not be saved when the run stopped
-        self.next_tap = self.first_tap
-        self._fresh()
+        self._fresh(self.first_tap)
 
-    def _fresh(self):
-        """This run's records and snapshots start at the next tap; none of them saved yet."""
-        self.records, self.snapshots, self.run_from, self.saved = [], {}, self.next_tap, 0
+    def _fresh(self, start):
+        """This run's records and snapshots start at tap `start`; none of them saved yet."""
+        self.records, self.snapshots, self.run_from, self.saved = [], {}, start, 0
+
+    @property
+    def next_tap(self):
+        """The next tap to run: one past the last recorded (a tap counts once its record is in)."""
+        return self.run_from + len(self.records)
 
     def _record(self, k, diag, wall):
         pos = self.sim.positions_in_d()
@@ -118,7 +122,6 @@ class Realization:
         if k in self.wanted_snapshots:
             self.snapshots[k] = pos.copy()
         self.records.append(rec)
-        self.next_tap = k + 1
 
     def continue_from(self, chain):
         """Take the saved parts of earlier runs as done and restore the state at the end
@@ -131,8 +134,7 @@ class Realization:
         last = realization.open_realization(chain[-1])
         self.sim.restore(realization.state_of(last))
         self.chain = list(chain)
-        self.next_tap = reading.taps_done(last) + 1
-        self._fresh()
+        self._fresh(reading.taps_done(last) + 1)
 
     def catch_up(self, earlier):
         """Reach the state after tap first_tap - 1 when the part before this one is
