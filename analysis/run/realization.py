@@ -262,9 +262,14 @@ class Realization:
         return (f"the completed taps {self.first_tap}..{last} are kept in {' and '.join(places)} "
                 f"(continue with --resume){lost}"), True
 
-    def _keep(self, state):
+    def save_completed(self, state=None):
         """Save the completed taps when a run stops (`save_part`); a save that fails is recorded
-        for `kept`, not raised over the reason the run stopped."""
+        for `kept`, not raised over the reason the run stopped.
+
+        Parameters
+        ----------
+        state : tuple, optional
+            As for `dataset`: the state before a tap that did not complete."""
         try:
             self.save_part(state)
         except Exception as exc:
@@ -319,14 +324,14 @@ class Realization:
             except Exception:
                 # keep every completed tap: they and the state before the failing one become a part
                 self.state_before_failure = before if self.next_tap == k else None
-                self._keep(self.state_before_failure)
+                self.save_completed(self.state_before_failure)
                 raise
             except BaseException as exc:
                 # interrupted (Ctrl-C, a scheduler's SIGTERM at its time limit): the taps done since
                 # the last progress save are kept the same way, for --resume; a second signal
                 # meanwhile does not cut the save short
                 with signals_held(act=False):
-                    self._keep(before if self.next_tap == k else None)
+                    self.save_completed(before if self.next_tap == k else None)
                 stopped_with(exc, *self.kept())
                 raise
         if bar:
@@ -448,7 +453,7 @@ def simulate(scene, seed, taps, out, *, resume=False, segment=WHOLE, checkpoint_
             stopped_with(exc, str(exc.__context__), getattr(exc.__context__, "resumable", False))
         else:                                  # before the write began: keep the taps not saved yet
             with signals_held(act=False):
-                r._keep(None)
+                r.save_completed(None)
             stopped_with(exc, *r.kept())
         raise
     return ds
@@ -471,5 +476,3 @@ def stopped_with(exc, note, resumable):
     None"""
     exc.add_note(note)
     exc.resumable = resumable
-
-
