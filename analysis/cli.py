@@ -80,7 +80,7 @@ def _terminate_cleanly():
     """While a run runs, the first SIGTERM raises Terminated and the first SIGINT
     KeyboardInterrupt; a later one is ignored, so that the run, already stopping, saves its
     completed taps once (a signal during a write waits for it: analysis.store.files.signals_held).
-    The handlers before are restored at the end."""
+    A signal ignored before stays ignored; the handlers before are restored at the end."""
     import signal
     stopping = []
 
@@ -94,7 +94,8 @@ def _terminate_cleanly():
     before = {}
     try:
         for s in (signal.SIGTERM, signal.SIGINT):
-            before[s] = signal.signal(s, handler)
+            if signal.getsignal(s) != signal.SIG_IGN:       # one ignored (a background job's SIGINT) stays so
+                before[s] = signal.signal(s, handler)
     except ValueError:              # not the main thread: keep the defaults
         pass
     try:
