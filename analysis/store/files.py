@@ -9,11 +9,20 @@ temporary files of the target that it finds are stale (their writer was killed):
 it removes them; `clean_stale_tmp` does the same for a whole folder, skipping
 targets whose lock a live writer holds.  A damaged file is never deleted but set
 aside (`set_aside`: renamed to NAME.corrupt-TIME).
+
+A write is never cut short by SIGINT or SIGTERM: `atomic` holds them while it writes
+(`signals_held`) and acts on them once the file is in place, so a signal at any moment
+leaves the file either complete or absent, and a write that was started is finished.
+A write that fails says its real cause (`write_failure`): a netCDF "HDF error" on a
+full file system is the full file system.
 """
+import errno
 import os
 import re
 import shutil
+import signal
 import sys
+import threading
 import time
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
@@ -34,7 +43,8 @@ def atomic(path, write):
     """Write a file atomically: write(tmp) for a temporary path beside `path`, then rename it.
 
     Runs under the lock of `path` (unless this process holds it already) and first
-    removes the stale temporary files of `path` that killed writers left.
+    removes the stale temporary files of `path` that killed writers left.  SIGINT and
+    SIGTERM wait until the file is in place (`signals_held`).
 
     Parameters
     ----------
@@ -47,18 +57,207 @@ def atomic(path, write):
     ------
     OutputBusy
         When another process holds the lock of `path`.
+    OSError
+        ENOSPC when the write failed on a full file system, whatever netCDF said.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with (nullcontext() if os.path.abspath(lock_path(path)) in _HELD else locked(path)):
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
+    with signals_held(), (nullcontext() if os.path.abspath(lock_path(path)) in _HELD else locked(path)):
+        tmp = _tmp_of(path)
         _remove_tmp_of(path, keep=tmp)
         try:
             write(tmp)
             os.replace(tmp, path)
+        except Exception as exc:
+            full = _out_of_space(exc, tmp.parent)      # seen while the temporary file still fills the disk
+            _release(tmp)
+            if full is None:
+                raise
+            raise full from exc
         finally:
             if tmp.exists():
                 tmp.unlink()
+
+
+def _release(tmp):
+    """Let go of a temporary file that a failed netCDF write left open.
+
+    When HDF5 fails to close a file (a full disk), it keeps its descriptor open for the
+    rest of the process, and the file's space with it, even once removed.  Each such
+    descriptor is pointed at /dev/null instead (never closed: HDF5 may still write to it),
+    so the space is freed.  Linux only (/proc/self/fd); elsewhere nothing happens."""
+    try:
+        target = os.path.realpath(tmp)
+        fds = os.listdir("/proc/self/fd")
+    except OSError:
+        return
+    for fd in fds:
+        try:
+            if os.readlink(f"/proc/self/fd/{fd}") != target:
+                continue
+            null = os.open(os.devnull, os.O_RDWR)
+            try:
+                os.dup2(null, int(fd))
+            finally:
+                os.close(null)
+        except (OSError, ValueError):
+            continue
+
+
+def _tmp_of(path, pid=None):
+    """The temporary file `atomic` writes `path` to (this process's, or process `pid`'s)."""
+    return path.with_name(f".{path.name}.{os.getpid() if pid is None else pid}.tmp{path.suffix}")
+
+
+_FULL_BELOW = 1 << 20      # bytes available under which a failed write is taken as a full file system
+
+
+def _out_of_space(exc, folder):
+    """The OSError(ENOSPC) behind a failed write, or None.
+
+    netCDF reports a full file system as "NetCDF: HDF error" (a RuntimeError), or, when it
+    cannot even create the file, as "Permission denied" in a folder that may be written,
+    without the errno; so such a write that fails while less than a MiB is available in
+    its folder is taken as one."""
+    if isinstance(exc, OSError) and not (exc.errno in (errno.EACCES, errno.EPERM) and os.access(folder, os.W_OK)):
+        return None
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return None
+    if st.f_bavail * st.f_frsize >= _FULL_BELOW:
+        return None
+    return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(folder))
+
+
+def write_failure(exc):
+    """The cause of a failed write, in words, for a message.
+
+    Parameters
+    ----------
+    exc : Exception
+        What the write raised.
+
+    Returns
+    -------
+    str
+        The operating system's reason for an OSError ("no space left on device"), else
+        the exception's type and message.
+    """
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror[:1].lower() + exc.strerror[1:]
+    return f"{type(exc).__name__}: {exc}"
+
+
+_MAX_PID_DIGITS = 7        # Linux's pid_max is at most 2^22: pids have at most 7 digits
+
+
+def name_problem(path):
+    """Why the files a write of `path` makes cannot be named, or None.
+
+    Beside `path` a write makes its temporary file (`.NAME.PID.tmpSUFFIX`) and its lock
+    (`.NAME.lock`); a run also makes its progress folder (`NAME.parts`).  Each must be
+    a valid file name: at most the file system's limit of bytes per name, and a name
+    netCDF can encode (UTF-8).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to be written.
+
+    Returns
+    -------
+    str or None
+        The reason, worded to follow the path; None when every name is valid.
+    """
+    path = Path(path)
+    try:
+        os.path.abspath(path).encode("utf-8")
+    except UnicodeEncodeError:
+        return "is not valid UTF-8, which netCDF needs for a file's path: choose a name in UTF-8"
+    name = path.name
+    made = [_tmp_of(path, "9" * _MAX_PID_DIGITS).name, lock_path(path).name, name + ".parts"]
+    longest = max(len(os.fsencode(m)) for m in made)
+    limit = _name_max(path.parent)
+    if longest > limit:
+        size = len(os.fsencode(name))
+        return (f"is a name of {size} bytes; the files written beside it (its temporary file, lock and "
+                f"progress folder) add up to {longest - size} bytes to it, past this file system's limit of "
+                f"{limit} bytes per name: choose a name of at most {limit - (longest - size)} bytes")
+    return None
+
+
+def _name_max(folder):
+    """The file system's limit of bytes per file name in `folder` (or its nearest existing parent)."""
+    folder = Path(os.path.abspath(folder))
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    try:
+        return os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        return 255
+
+
+class _Held:
+    """The state of `signals_held` in this process: how deep, what arrived meanwhile."""
+    depth = 0
+    pending = []
+
+
+HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def signals_held(act=True):
+    """Hold SIGINT and SIGTERM while a file is written, so that no write is cut short.
+
+    A signal that arrives meanwhile is recorded; when the outermost hold ends it is
+    handed to the handler it would have reached (Ctrl-C's KeyboardInterrupt, the
+    command line's Terminated), or, with `act` False, dropped: a run that is already
+    stopping saves what it has and stops once.  Holding costs a few system calls per
+    write, none per tap.  Outside the main thread signals are not held (Python delivers
+    them to the main thread only).
+
+    Parameters
+    ----------
+    act : bool
+        Act on a signal that arrived while held when the hold ends.
+
+    Yields
+    ------
+    None
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    if _Held.depth:                 # inside an outer hold: it acts on what arrives
+        _Held.depth += 1
+        try:
+            yield
+        finally:
+            _Held.depth -= 1
+        return
+    before = {}
+    _Held.depth, _Held.pending = 1, []
+    try:
+        for s in HELD_SIGNALS:
+            before[s] = signal.signal(s, lambda signum, frame: _Held.pending.append(signum))
+        yield
+    finally:
+        for s, handler in before.items():
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)
+        _Held.depth = 0
+        pending, _Held.pending = _Held.pending, []
+        if pending and act:
+            _act_on(pending[0], before.get(pending[0], signal.SIG_DFL))
+
+
+def _act_on(signum, handler):
+    """Deliver a held signal to the handler it would have reached."""
+    if callable(handler):
+        handler(signum, None)
+    elif handler == signal.SIG_DFL:
+        signal.raise_signal(signum)        # the default: end the process as the signal would have
 
 
 def _remove_tmp_of(path, keep=None):
@@ -273,10 +472,13 @@ def locked(path):
         if same:
             break
         os.close(fd)
-    os.ftruncate(fd, 0)
-    os.write(fd, f"{os.getpid()}\n".encode())
     _HELD.add(os.path.abspath(lock))
     try:
+        try:                 # the holder's pid, for the message of a run that finds the lock held
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+        except OSError:      # a full disk: the lock holds all the same
+            pass
         yield
     finally:
         _HELD.discard(os.path.abspath(lock))
