@@ -443,6 +443,8 @@ def simulate(scene, seed, taps, out, *, resume=False, segment=WHOLE, checkpoint_
         if start_from is not None and upstream is None and not chain:
             r.catch_up(earlier)
         r.run(progress=progress, checkpoint_seconds=checkpoint_seconds)
+    except SceneError:                # a checkpoint that is no state of this scene: bad input, not a failed run
+        raise
     except Exception as exc:
         reason = f"{type(exc).__name__}: {exc}"
         if not record_failure:
