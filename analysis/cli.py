@@ -294,9 +294,13 @@ def _plain_output(out, inputs):
     from pathlib import Path
     if not str(out).strip():
         raise scenes.SceneError("--out: empty file name")
+    from analysis.store.files import name_problem
     p = Path(out)
     if p.exists() and not p.is_file():
         raise scenes.SceneError(f"--out {out}: exists and is not a regular file; refusing to replace it")
+    problem = name_problem(p)         # a name netCDF cannot encode, or one its temporary file would overflow
+    if problem:
+        raise scenes.SceneError(f"--out {os.fsencode(out).decode(errors='backslashreplace')}: {problem}")
     for src in inputs:
         if p.exists() and Path(src).exists() and os.path.samefile(p, src):
             raise scenes.SceneError(f"--out {out}: is one of the inputs; choose another output")

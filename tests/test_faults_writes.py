@@ -240,3 +240,14 @@ def test_a_full_disk_at_the_final_write_names_it_and_where_the_result_is(capsys,
     assert rc == 1 and f"could not write {out} (no space left on device)" in err and f"is kept in {kept}" in err, err
     with xr.open_dataset(kept) as ds:
         assert np.all(np.isfinite(ds["nu"].values)) and ds.sizes["tap"] == 2
+
+
+@pytest.mark.parametrize("command", [["combine", "part.nc"], ["pull", "--sweep", "s"]])
+def test_combine_and_pull_refuse_an_out_they_could_not_name(capsys, tmp_path, command):
+    """The same name rules for the files combine and pull write, before they read anything."""
+    limit = os.pathconf(tmp_path, "PC_NAME_MAX")
+    for out, words in ((tmp_path / ("a" * (limit - 3) + ".nc"), f"is a name of {limit} bytes"),
+                       (tmp_path / os.fsdecode(b"\xff.nc"), "not valid UTF-8")):
+        rc, err = cli(capsys, *command, "--out", out)
+        assert rc == 2 and words in err and len(err.strip().splitlines()) == 1, err
+    assert list(tmp_path.iterdir()) == []
