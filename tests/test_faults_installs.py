@@ -107,10 +107,12 @@ def install():
 
 
 def _commands(run, src, **kw):
-    """--help, plan and a one-tap simulate: their (exit code, stderr) in turn."""
+    """--help, plan, a one-tap simulate (with a catalog), combine and catalog: their stderr in turn."""
     out = []
-    for args in (["--help"], ["plan", "sweep.yaml"],
-                 ["simulate", str(src / "scenes" / "mc_tiny.yaml"), "--taps", "1", "--out", "r.nc"]):
+    scene = str(src / "scenes" / "mc_tiny.yaml")
+    for args in (["--help"], ["plan", "sweep.yaml"], ["simulate", scene, "--taps", "1", "--out", "r.nc"],
+                 ["simulate", scene, "--taps", "1", "--out", "c.nc", "--catalog", "catalog.sqlite"],
+                 ["combine", "r.nc", "--out", "r2.nc"], ["catalog", "--db", "catalog.sqlite", "--format", "csv"]):
         proc = run("-m", "analysis.cli", *args, **kw)
         assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
         assert proc.returncode == 0, (args, proc.stderr[-3000:])
