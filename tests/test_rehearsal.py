@@ -1,0 +1,73 @@
+"""The full-size rehearsal (benchmarks/rehearsal.py): its configuration has the full
+study's shape, its fork server writes the files an ordinary job writes, and (slow) a
+scaled-down rehearsal runs end to end."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from analysis.config.sweep import load_sweeps
+from test_realization import assert_same_realization
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import rehearsal                                  # noqa: E402
+from forkserver import ForkServer                # noqa: E402
+
+TINY = ROOT / ".test" / "config" / "scenes" / "mc_tiny.yaml"
+
+
+def _env():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
+    return env
+
+
+def test_rehearsal_config_has_the_full_studys_shape(tmp_path):
+    full = rehearsal.full_shape()
+    config = rehearsal.rehearsal_config("full")
+    assert sum(s["realizations"] for s in full.values()) == 270
+    scene = tmp_path / rehearsal.SCENE
+    scene.parent.mkdir(parents=True)
+    scene.write_text(TINY.read_text().replace("n_particles: 72", "n_particles: 64"))
+    counts = rehearsal.expected_counts(config, tmp_path)
+    assert counts == {"realizations": 270, "segments": 1350}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(tmp_path)
+        sweeps = load_sweeps(config)
+    for name, sw in sweeps.items():
+        assert len(sw.scenes) == full[name]["realizations"]
+        assert {len(s) for s in sw.segments.values()} == set(full[name]["segments"])
+    assert set(config["comparisons"]) == {"lift_vs_dilation"}
+
+
+def test_a_forked_job_writes_what_a_process_writes(tmp_path):
+    args = f"simulate {TINY} --seed 3 --taps 2 --set tap.gamma=0.3"
+    with ForkServer(tmp_path / "srv", TINY, _env()) as server:
+        forked = subprocess.run(f"{server.shim} -m analysis.cli {args} --out {tmp_path / 'a.nc'}",
+                                shell=True, capture_output=True, text=True)
+        refused = subprocess.run(f"{server.shim} -m analysis.cli simulate {tmp_path / 'none.yaml'} --out x.nc",
+                                 shell=True, capture_output=True, text=True)
+        other = subprocess.run(f"{server.shim} -c 'print(6 * 7)'", shell=True, capture_output=True, text=True)
+    assert forked.returncode == 0, forked.stderr
+    subprocess.run([sys.executable, "-m", "analysis.cli", *args.split(), "--out", str(tmp_path / "b.nc")],
+                   env=_env(), check=True, capture_output=True)
+    assert_same_realization(tmp_path / "a.nc", tmp_path / "b.nc")
+    assert refused.returncode == 2 and refused.stderr.startswith("taprelax: error: scene file not found")
+    assert other.returncode == 0 and other.stdout == "42\n"
+
+
+@pytest.mark.slow
+def test_a_small_rehearsal_runs_end_to_end(tmp_path):
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "rehearsal.py"), "--shape", "small",
+                           "--keep", str(tmp_path / "r"), "--repeats", "1"],
+                          env=_env(), capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    report = json.loads(proc.stdout)
+    assert report["build"]["files"]["segments"] == report["build"]["expected"]["segments"] == 12
+    assert report["steps"]["dry_run"]["runs"][0]["nothing_to_do"]
+    assert all(step["ok"] for step in report["steps"].values())
