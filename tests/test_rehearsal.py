@@ -7,9 +7,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+import xarray as xr
 
 from analysis.config.sweep import load_sweeps
+from analysis.stats.ensemble import seed_statistics
+from analysis.stats.microstructure import coordination_against_nu
 from test_realization import assert_same_realization
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -59,6 +63,23 @@ def test_a_forked_job_writes_what_a_process_writes(tmp_path):
     assert_same_realization(tmp_path / "a.nc", tmp_path / "b.nc")
     assert refused.returncode == 2 and refused.stderr.startswith("taprelax: error: scene file not found")
     assert other.returncode == 0 and other.stdout == "42\n"
+
+
+def test_seeds_that_agree_have_no_spread_and_do_not_break_the_coordination_fit():
+    # crystal starts: every seed holds the same bed at tap 0, and mean 32/3 is not a float
+    rng = np.random.default_rng(1)
+    gamma, seeds, taps = [0.1, 0.2, 0.3], 10, 4
+    nu = 0.60 + 0.01 * rng.standard_normal((3, seeds, taps))
+    zc = 6.0 + 20.0 * (nu - 0.55) + 0.05 * rng.standard_normal((3, seeds, taps))
+    nu[:, :, 0], zc[:, :, 0] = 0.6401, 32.0 / 3.0
+    dims = ("gamma", "seed", "tap")
+    cube = xr.Dataset({"nu": (dims, nu), "coordination": (dims, zc)},
+                      coords={"gamma": gamma, "seed": np.arange(seeds), "tap": np.arange(taps)})
+    _, sigma, stderr = seed_statistics(cube["coordination"])
+    assert (sigma.sel(tap=0) == 0).all() and (stderr.sel(tap=0) == 0).all()
+    assert (sigma.sel(tap=slice(1, None)) > 0).all()
+    points, fit = coordination_against_nu(cube)
+    assert fit.n_points == 9 and np.isfinite(fit.slope) and abs(fit.slope - 20.0) < 10.0
 
 
 @pytest.mark.slow

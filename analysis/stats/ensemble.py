@@ -125,8 +125,13 @@ def standard_error(sigma, count):
 
 
 def seed_statistics(da: xr.DataArray):
-    """(mean, sigma, stderr) over `seed`, NaN-aware: M is the number of seeds with a finite value."""
+    """(mean, sigma, stderr) over `seed`, NaN-aware: M is the number of seeds with a finite value.
+
+    Where every seed holds the same value (a deterministic start, e.g. a crystal at tap 0)
+    sigma is exactly 0, not the rounding of the mean (~1e-16), which a weighted fit would
+    take as a point known to 1e-16."""
     sigma = da.std("seed", ddof=0)
+    sigma = sigma.where(da.max("seed") != da.min("seed"), 0.0)
     return da.mean("seed"), sigma, standard_error(sigma, da.count("seed"))
 
 
