@@ -12,7 +12,7 @@ import pytest
 import xarray as xr
 
 from analysis.config.sweep import load_sweeps
-from analysis.stats.ensemble import seed_statistics
+from analysis.stats.ensemble import open_cube, seed_statistics
 from analysis.stats.microstructure import coordination_against_nu
 from test_realization import assert_same_realization
 
@@ -80,6 +80,23 @@ def test_seeds_that_agree_have_no_spread_and_do_not_break_the_coordination_fit()
     assert (sigma.sel(tap=slice(1, None)) > 0).all()
     points, fit = coordination_against_nu(cube)
     assert fit.n_points == 9 and np.isfinite(fit.slope) and abs(fit.slope - 20.0) < 10.0
+
+
+def test_an_ensemble_read_file_by_file_equals_the_lazily_opened_one(tmp_path):
+    from analysis.cli import main
+    files, points = [], []
+    for gamma in (0.2, 0.3):
+        for seed in (0, 1):
+            out = tmp_path / f"g{gamma}_s{seed}.nc"
+            assert main(["simulate", str(TINY), "--set", f"tap.gamma={gamma}", "--seed", str(seed),
+                         "--taps", "2", "--out", str(out)]) == 0
+            files.append(out)
+            points.append({"gamma": gamma, "seed": seed})
+    eager = open_cube(files, points, {"gamma": "tap.gamma"})
+    lazy = open_cube(files, points, {"gamma": "tap.gamma"}, lazy=True)
+    assert eager["nu"].chunks is None and lazy["nu"].chunks is not None
+    xr.testing.assert_identical(eager, lazy.load())
+    assert eager["nu"].dims == ("gamma", "seed", "tap")
 
 
 @pytest.mark.slow

@@ -1,7 +1,8 @@
 """Ensemble cubes: realizations stacked over swept parameters and seeds.
 
-`open_cube(files, points)` opens many realization files lazily (xarray's
-multi-file open, dask-backed) and stacks their per-tap variables into arrays
+`open_cube(files, points)` reads many realization files (one at a time, or lazily
+with `lazy=True`: xarray's multi-file open, dask-backed) and stacks their per-tap
+variables into arrays
 with one dimension per swept parameter, then `seed`, then `tap`, e.g.
 nu(gamma, seed, tap); realizations with fewer taps are padded with NaN.
 `summarize` adds the ensemble mean, the population standard deviation
@@ -43,13 +44,13 @@ def finished(files, table):
     return [files[k] for k in keep], table.iloc[keep].reset_index(drop=True), missing
 
 
-def open_cube(files, points, keys=None, with_profiles=True):
+def open_cube(files, points, keys=None, with_profiles=True, lazy=False):
     """files[i] is the realization at points[i] = {dim: value, ..., "seed": s}; keys maps a
     dim to its dotted scene key (gamma: tap.gamma), for its long name and units;
-    with_profiles as in analysis.store.reading.open_ensemble (EnsembleError: files that
-    cannot be stacked)."""
+    with_profiles and lazy as in analysis.store.reading.open_ensemble (EnsembleError: files
+    that cannot be stacked)."""
     ds = open_ensemble(files, points, label=lambda ds, point: _name_points(ds, point, keys),
-                       with_profiles=with_profiles)
+                       with_profiles=with_profiles, lazy=lazy)
     ds.attrs["title"] = CUBE_TITLE
     return ds
 

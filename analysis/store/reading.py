@@ -11,7 +11,7 @@ these functions:
   `status_of`; the whole file, loaded (`read_dataset`);
 - per-tap variables of one file (`complete_per_tap`), the time series within taps
   (`read_series`), the profile bins (`profile_bins`), and the per-tap variables of
-  many files as one lazily opened ensemble (`open_ensemble`).
+  many files as one ensemble (`open_ensemble`).
 
 Positions are in sphere diameters d, y above the floor.  A "source" is the path of
 a realization file or a dataset read from one.
@@ -494,8 +494,8 @@ def _check_stacked(ds, file_dims, keys):
                                 f"{', '.join(extra)}, which its files do not have")
 
 
-def open_ensemble(files, points, label=None, with_profiles=True):
-    """The per-tap variables of many realization files as one dataset, opened lazily.
+def open_ensemble(files, points, label=None, with_profiles=True, lazy=False):
+    """The per-tap variables of many realization files as one dataset.
 
     Each realization gets a dimension of length one for every key of its point, so
     the files combine by their coordinates into arrays over (point keys..., tap),
@@ -517,11 +517,17 @@ def open_ensemble(files, points, label=None, with_profiles=True):
     with_profiles : bool
         Whether the profiles over `y` (nu_profile, n_bar) are needed: when false, files
         whose bins are not aligned are stacked without them instead of refused.
+    lazy : bool
+        True: the files are opened with dask (xarray's open_mfdataset) and read when the
+        result is computed; False: each file is read whole, one at a time, and closed, and
+        the result is in memory.  The same values either way; a caller that loads the
+        result anyway wants False: the dask graph's tasks (several per file) cost more than
+        the reading and wait on the netCDF library's lock (docs/PERFORMANCE.md).
 
     Returns
     -------
     xarray.Dataset
-        Dask-backed.
+        Dask-backed when lazy, else in memory.
 
     Raises
     ------
@@ -551,8 +557,15 @@ def open_ensemble(files, points, label=None, with_profiles=True):
         ds = ds.expand_dims({key: [v] for key, v in points[i].items()})
         return label(ds, points[i]) if label else ds
 
-    ds = xr.open_mfdataset([str(f) for f in files], preprocess=preprocess, combine="by_coords",
-                           join="outer", combine_attrs="drop_conflicts", engine="netcdf4",
-                           data_vars="all", coords="minimal", compat="override")
+    combine = dict(join="outer", combine_attrs="drop_conflicts", data_vars="all", coords="minimal", compat="override")
+    if lazy:
+        ds = xr.open_mfdataset([str(f) for f in files], preprocess=preprocess, combine="by_coords",
+                               engine="netcdf4", **combine)
+    else:
+        pieces = []
+        for f in files:
+            with xr.open_dataset(str(f), engine="netcdf4") as one:
+                pieces.append(preprocess(one).load())
+        ds = xr.combine_by_coords(pieces, **combine)
     _check_stacked(ds, file_dims, {key for p in points for key in p})
     return ds
