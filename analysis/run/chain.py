@@ -14,6 +14,7 @@ import yaml
 
 from analysis.config.scene import Scene, SceneError
 from analysis.store import reading, realization
+from analysis.store.parts import read_records
 from analysis.store.realization import RealizationFormatError
 
 
@@ -118,9 +119,31 @@ def _examine(path, scene, seed, taps):
     return None, span
 
 
-def find_chain(candidates, scene, seed, first_tap, taps):
+def part_span(path):
+    """The taps a file holds by its name `taps~FIRST-LAST.nc` (`part_name`), or None.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    tuple of int or None
+        (first tap, last tap)."""
+    span = Path(path).name.removeprefix("taps~").removesuffix(".nc").split("-")
+    if not Path(path).name.startswith("taps~") or len(span) != 2 or not all(x.isdigit() for x in span):
+        return None
+    return int(span[0]), int(span[1])
+
+
+def find_chain(candidates, scene, seed, first_tap, taps, by_name=()):
     """The longest run of candidate parts that is contiguous from `first_tap`, ends at or
     before `taps` and belongs to (scene, seed); unusable candidates are reported on stderr.
+
+    A candidate in `by_name` (a run's saved parts) is taken for the taps its name states
+    (`part_span`) without being opened: only the chain's last file, whose state is
+    continued, is read and checked here, whatever the number of parts; the others are
+    checked when they are combined (`analysis.store.parts.read_records`).
 
     Parameters
     ----------
@@ -129,18 +152,44 @@ def find_chain(candidates, scene, seed, first_tap, taps):
     seed : int
     first_tap, taps : int
         The taps the run writes.
+    by_name : iterable of Path
+        The candidates whose names may be trusted until they are combined.
 
     Returns
     -------
     list of Path
         In tap order; empty when none starts at `first_tap`."""
-    spans = {}
-    for path in candidates:
+    named = {Path(p) for p in by_name}
+    spans, unchecked = {}, set()
+    for path in map(Path, candidates):
+        span = part_span(path) if path in named else None
+        if span is not None:
+            if span[1] > taps:
+                print(f"taprelax: not continuing from {path}: it already holds {span[1]} taps, "
+                      f"more than the {taps} asked for", file=sys.stderr)
+            else:
+                spans[path] = span
+                unchecked.add(path)
+            continue
         problem, span = _examine(path, scene, seed, taps)
         if problem:
             print(f"taprelax: not continuing from {path}: it {problem}", file=sys.stderr)
             continue
-        spans[Path(path)] = span
+        spans[path] = span
+    while True:
+        chain = _longest(spans, first_tap)
+        if not chain or chain[-1] not in unchecked:
+            return chain
+        problem, span = _examine(chain[-1], scene, seed, taps)
+        unchecked.discard(chain[-1])
+        if problem or span != spans[chain[-1]]:
+            print(f"taprelax: not continuing from {chain[-1]}: it "
+                  f"{problem or f'holds taps {span[0]}..{span[1]}, not those its name states'}", file=sys.stderr)
+            del spans[chain[-1]]
+
+
+def _longest(spans, first_tap):
+    """The chain through {path: (first, last)} from `first_tap`, taking the longest part at each step."""
     chain, at = [], first_tap
     while True:
         nxt = [p for p, (a, b) in spans.items() if a == at]
@@ -196,3 +245,72 @@ def earlier_part(path, scene, seed, first_tap, taps):
         if best_end < end < first_tap - 1 and incompatibility(f, scene, seed, taps) is None:
             best, best_end = f, end
     return best
+
+
+def set_damaged_aside(r, exc, resume):
+    """A part of the chain of `r` found damaged when it is combined (`Realization.result`): the
+    taps of this run are saved as a part, and the damaged file is set aside (never deleted).
+
+    Parameters
+    ----------
+    r : Realization
+    exc : RealizationFormatError or FileNotFoundError
+        What `Realization.result` raised, with the file as its `path`.
+    resume : bool
+        Whether the run continues its saved parts (then its caller runs again from the part
+        before the damaged one, as a run that had found it at its start would have).
+
+    Returns
+    -------
+    Path
+        The damaged file.
+
+    Raises
+    ------
+    RunFailed
+        Without `resume`, or when this run's taps could not be saved: what is kept where."""
+    from analysis.run.output import RunFailed
+    from analysis.store.files import set_aside
+    r.save_completed()
+    if isinstance(exc, RealizationFormatError):
+        set_aside(exc.path, str(exc).removeprefix(f"{exc.path} "))
+    else:
+        print(f"taprelax: warning: {exc.path} has gone", file=sys.stderr)
+    note, resumable = r.kept()
+    if not resume or r.unsaved_because:
+        failed = RunFailed(f"{exc}: not combined; {note}")
+        failed.resumable = resumable
+        raise failed
+    print(f"taprelax: not continuing from {exc.path}: its taps and the later ones run again", file=sys.stderr)
+    return exc.path
+
+
+def left_behind(saved, ds):
+    """The saved parts, not continued from, that the written output `ds` makes redundant: those
+    of its realization holding only taps it holds (after a part before them was set aside, a
+    rerun ran their taps again).  Only they are read; any other file is left as it is.
+
+    Parameters
+    ----------
+    saved : list of Path
+        The parts in the output's parts folder when the run began.
+    ds : xarray.Dataset
+        The output as written.
+
+    Returns
+    -------
+    list of Path"""
+    first, last = reading.first_tap(ds), reading.taps_done(ds)
+    redundant = []
+    for p in saved:
+        span = part_span(p)
+        if not p.is_file() or span is None or not first <= span[0] <= span[1] <= last:
+            continue
+        try:
+            part = read_records(p)
+        except (RealizationFormatError, OSError):
+            continue
+        if ((part.first_tap, part.taps_done) == span and int(part.attrs["seed"]) == int(ds.attrs["seed"])
+                and realization.without_taps(str(part.attrs["scene"])) == realization.without_taps(ds.attrs["scene"])):
+            redundant.append(p)
+    return redundant

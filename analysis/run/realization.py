@@ -11,19 +11,24 @@ Progress is saved as *parts* (analysis.store.realization): every
 `<out>.parts/taps~A-B.nc` with the state after tap B, so a save costs the same
 whatever the number of taps done.  The records also stay in memory (a few
 hundred bytes a tap), so when all taps are done `out` is written from them in
-one go and the parts are removed; parts are read back only when a run resumes
-from them.  A run that fails or is killed keeps its parts: `--resume`
-continues from the last one.  A progress save that fails costs only itself (the run
+one go and the parts are removed.  A run that fails or is killed keeps its parts:
+`--resume` continues from the last one, the only one it opens before it goes on
+(the others are taken for the taps their names state); the others are read once,
+cheaply, when the output is combined, each checked against its checksum, and one
+that is damaged is set aside and its taps run again from the part before it.  A progress save that fails costs only itself (the run
 goes on, its taps in memory); an interrupt saves the taps since the last save first,
 and a signal during any of these writes waits for it (analysis.store.files.signals_held).
 
 An output may cover only taps first_tap..taps (a workflow `Segment`): it then
 starts from the state at the end of `start_from`, the part before it.
 """
+import os
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+import yaml
 
 from simcore import RecordsTimeSeries, Simulation
 from simcore.observables import observe
@@ -31,14 +36,32 @@ from simcore.rng import stage_rng
 
 from analysis.config.build import as_scene, build_simulation, observation_params, state_problem
 from analysis.config.scene import Scene, SceneError
-from analysis.run.chain import earlier_part, find_chain, incompatibility, mismatch, older_segments, part_name, \
-    parts_dir
+from analysis.run.chain import earlier_part, find_chain, incompatibility, left_behind, mismatch, older_segments, \
+    part_name, parts_dir, set_damaged_aside
 from analysis.run.output import RunFailed, remove, write_failed, write_or_keep
 from analysis.store import reading, realization
 from analysis.store.files import signals_held, write_failure
+from analysis.store.parts import read_records
 from analysis.store.realization import RealizationFormatError
 
 RETRY_SECONDS = 60.0      # the least wait, in s of wall time, before a progress save that failed is retried
+TAP_TIMES = "TAPRELAX_TAP_TIMES"    # set (to anything): each tap's end is said on stderr (benchmarks/job_start.py)
+
+
+def said_done(k):
+    """Say on stderr, when the environment variable TAP_TIMES is set, that tap k is recorded,
+    with the time (time.time(), s since the epoch): how benchmarks time a job's start.
+
+    Parameters
+    ----------
+    k : int
+        The tap just recorded.
+
+    Returns
+    -------
+    None"""
+    if os.environ.get(TAP_TIMES):
+        print(f"taprelax: tap {k} done at {time.time():.6f}", file=sys.stderr, flush=True)
 
 
 @dataclass(frozen=True)
@@ -296,7 +319,8 @@ class Realization:
             self.unsaved_because = write_failure(exc)
 
     def result(self, reason=None):
-        """The whole output: the parts of earlier runs (read once) and this run's taps.
+        """The whole output: the records of the parts of earlier runs (read once, each checked
+        against its checksum, `analysis.store.parts.read_records`) and this run's taps.
 
         Parameters
         ----------
@@ -305,14 +329,65 @@ class Realization:
 
         Returns
         -------
-        xarray.Dataset"""
-        pieces = [realization.open_realization(p) for p in self.chain]
-        if self.records or not pieces:
-            pieces.append(self.dataset(state=self.state_before_failure, reason=reason))
-        ds = realization.combine(pieces)
+        xarray.Dataset
+            Bit for bit the dataset one uninterrupted run would have written.
+
+        Raises
+        ------
+        RealizationFormatError
+            When a part of the chain is damaged, not of this realization or not contiguous
+            with the one before (naming it, and with that file as its `path`): nothing of
+            it is combined.
+        FileNotFoundError
+            When a part of the chain has gone (with its `path`)."""
+        if not self.chain:
+            ds = self.dataset(state=self.state_before_failure, reason=reason)
+        else:
+            parts = self._chain_records()
+            records = [rec for part in parts for rec in part.records] + self.records
+            snapshots = {t: p for part in parts for t, p in part.snapshots.items()} | self.snapshots
+            if self.records:
+                scene, requested = self.scene.mapping, self.requested
+                positions, checkpoint = self.state_before_failure or (self.sim.positions_in_d(), self.sim.checkpoint())
+            else:                      # all taps were saved: the last part ends the output, as it was written
+                scene, requested = yaml.safe_load(parts[-1].attrs["scene"]), int(parts[-1].attrs["taps_requested"])
+                positions, checkpoint = parts[-1].state()
+            ds = realization.build_dataset(scene, self.seed, records, self.obs.bin_centres, positions, snapshots,
+                                           checkpoint, self.sim.diagnostics, requested,
+                                           first_tap=parts[0].first_tap, reason=reason)
+        ds = realization.combine([ds])       # the layout every realization file has
         if reason:
             ds.attrs.update(status="failed", reason=str(reason))
         return ds
+
+    def _chain_records(self):
+        """The records of the chain's files, after checking that they are one realization
+        from first_tap (the last one was checked when the run continued from it)."""
+        parts = []
+        for path in self.chain:
+            try:
+                parts.append(read_records(path))
+            except (RealizationFormatError, FileNotFoundError) as exc:
+                exc.path = Path(path)
+                raise
+        last, at = parts[-1], self.first_tap
+        for part in parts:
+            problem = None
+            if part.first_tap != at:
+                problem = f"starts at tap {part.first_tap}, not at tap {at} where the part before ended"
+            elif part.attrs.get("status") == "failed":
+                problem = f"holds a failed run ({part.attrs.get('reason', 'no reason recorded')})"
+            elif (realization.without_taps(str(part.attrs["scene"])) != realization.without_taps(str(last.attrs["scene"]))
+                  or int(part.attrs["seed"]) != self.seed):
+                problem = f"is not a part of this realization (its scene or seed differs from {last.path}'s)"
+            elif part.taps_done < part.first_tap or len(part.records) != part.taps_done - part.first_tap + 1:
+                problem = f"does not hold the taps {part.first_tap}..{part.taps_done} it states"
+            if problem:
+                exc = RealizationFormatError(f"{part.path} {problem}")
+                exc.path = part.path
+                raise exc
+            at = part.taps_done + 1
+        return parts
 
     def run(self, progress=None, checkpoint_seconds=300.0):
         """Run the taps from the next one to `taps`.
@@ -327,6 +402,7 @@ class Realization:
             t0 = time.perf_counter()
             diag = self.sim.prepare(stage_rng(self.seed, 0))
             self._record(0, diag, time.perf_counter() - t0)
+            said_done(0)
         last_save, wait = time.perf_counter(), checkpoint_seconds
         bar = progress(total=self.taps - self.first_tap, initial=self.next_tap - self.first_tap) if progress else None
         for k in range(self.next_tap, self.taps + 1):
@@ -335,6 +411,7 @@ class Realization:
                 t0 = time.perf_counter()
                 diag = self.sim.tap(k, stage_rng(self.seed, k))
                 self._record(k, diag, time.perf_counter() - t0)
+                said_done(k)
                 if bar:
                     bar.update(1)
                     bar.set_postfix(nu=f"{self.records[-1]['nu']:.4f}")
@@ -434,7 +511,7 @@ def simulate(scene, seed, taps, out, *, resume=False, segment=WHOLE, checkpoint_
             ds = upstream.assign_attrs(reason=reason)
             realization.write_realization(ds, out)
             return ds
-    chain = find_chain(candidates, scene, seed, first_tap, taps)
+    chain = find_chain(candidates, scene, seed, first_tap, taps, by_name=saved)
     try:
         if chain:
             r.continue_from(chain)
@@ -456,18 +533,25 @@ def simulate(scene, seed, taps, out, *, resume=False, segment=WHOLE, checkpoint_
             stopped_with(exc, *(r.kept() if r.chain or not candidates else
                                 (f"{', '.join(map(str, candidates))} are kept (continue with --resume)", True)))
         raise
-    written = False
+    written, damaged = False, None
     try:
         with signals_held():          # a signal now is acted on once the output is written and the parts removed
-            ds = r.result()
-            write_or_keep(ds, out, r)
-            written = True
-            if ds.attrs.get(realization.WARNING_ATTR):
-                print(f"taprelax: warning: {out}: {ds.attrs[realization.WARNING_ATTR]}", file=sys.stderr)
-            remove(r.chain + r.written, keep=out)
-            remove(superseded, keep=out)
-            if pdir.is_dir() and not any(pdir.iterdir()):
-                pdir.rmdir()
+            try:
+                ds = r.result()
+            except (RealizationFormatError, FileNotFoundError) as exc:
+                if not hasattr(exc, "path"):
+                    raise
+                damaged = set_damaged_aside(r, exc, resume)
+            if damaged is None:
+                write_or_keep(ds, out, r)
+                written = True
+                if ds.attrs.get(realization.WARNING_ATTR):
+                    print(f"taprelax: warning: {out}: {ds.attrs[realization.WARNING_ATTR]}", file=sys.stderr)
+                remove(r.chain + r.written, keep=out)
+                remove(superseded, keep=out)
+                remove(left_behind(saved, ds), keep=out)
+                if pdir.is_dir() and not any(pdir.iterdir()):
+                    pdir.rmdir()
     except BaseException as exc:
         if isinstance(exc, Exception):
             raise
@@ -480,6 +564,9 @@ def simulate(scene, seed, taps, out, *, resume=False, segment=WHOLE, checkpoint_
                 r.save_completed(None)
             stopped_with(exc, *r.kept())
         raise
+    if damaged is not None:       # from the part before the damaged one, as a run that found it at its start
+        return simulate(scene, seed, taps, out, resume=True, segment=segment, checkpoint_seconds=checkpoint_seconds,
+                        progress=progress, bed=bed)
     return ds
 
 

@@ -322,9 +322,24 @@ def data_checksum(ds):
     -------
     str
         The hexadecimal digest."""
+    return digest({str(name): var.values for name, var in ds.variables.items()})
+
+
+def digest(variables):
+    """`data_checksum` of {name: values}: every numeric array but `wall_time`, by name.
+
+    Parameters
+    ----------
+    variables : mapping
+        {variable name: array_like} as read back from a file.
+
+    Returns
+    -------
+    str
+        The hexadecimal digest."""
     digest = hashlib.sha256()
-    for name in sorted(map(str, ds.variables)):
-        values = np.asarray(ds.variables[name].values)
+    for name in sorted(variables):
+        values = np.asarray(variables[name])
         if values.dtype.kind not in "fiub" or name == "wall_time":
             continue
         values = np.array(values, dtype=np.float64, order="C")        # a copy: the dataset is left as it is
@@ -400,8 +415,8 @@ def check_format(ds, path):
 
     Parameters
     ----------
-    ds : xarray.Dataset
-        A dataset read from `path`.
+    ds : xarray.Dataset or dict
+        A dataset read from `path`, or its global attributes.
     path : path
         Its file, for the message.
 
@@ -411,10 +426,11 @@ def check_format(ds, path):
         Without one of the attributes every realization records (REQUIRED_ATTRS), naming
         the first missing one, or of another format version.
     """
-    missing = [name for name in REQUIRED_ATTRS if name not in ds.attrs]
+    attrs = ds if isinstance(ds, dict) else ds.attrs
+    missing = [name for name in REQUIRED_ATTRS if name not in attrs]
     if missing:
         raise RealizationFormatError(f"{path} is not a taprelax realization file (no {missing[0]} attribute)")
-    version = int(ds.attrs.get("format_version", 1))
+    version = int(attrs.get("format_version", 1))
     if version != FORMAT_VERSION:
         raise RealizationFormatError(
             f"{path} has realization format {version}, this taprelax reads format {FORMAT_VERSION} "
@@ -452,7 +468,7 @@ def combine(parts):
         if int(b.attrs["first_tap"]) != int(a.attrs["taps_done"]) + 1:
             raise ValueError(f"parts are not contiguous: taps {a.attrs['first_tap']}..{a.attrs['taps_done']} "
                              f"then {b.attrs['first_tap']}..{b.attrs['taps_done']}")
-        if _without_taps(a.attrs["scene"]) != _without_taps(b.attrs["scene"]) or a.attrs["seed"] != b.attrs["seed"]:
+        if without_taps(a.attrs["scene"]) != without_taps(b.attrs["scene"]) or a.attrs["seed"] != b.attrs["seed"]:
             raise ValueError("parts of different realizations (scene or seed differ)")
     last = parts[-1]
     pieces = [last[[v for v in last.data_vars if not last[v].dims or last[v].dims[0] not in ALONG]]]
@@ -481,10 +497,18 @@ def combine(parts):
 ALONG = ("tap", "profile_tap", "snapshot")     # the dimensions parts are concatenated along
 
 
-def _without_taps(scene_yaml):
-    """The scene of a part (YAML, sorted keys) without its top-level tap count: parts of one
-    realization end at different taps.  Compared as text, so a resume of many parts
-    parses no YAML."""
+def without_taps(scene_yaml):
+    """The scene of a part without its top-level tap count: parts of one realization end at
+    different taps.  Compared as text, so that a combine of many parts parses no YAML.
+
+    Parameters
+    ----------
+    scene_yaml : str
+        A file's `scene` attribute (YAML, sorted keys).
+
+    Returns
+    -------
+    str"""
     return re.sub(r"(?m)^taps: .*\n", "", scene_yaml)
 
 
