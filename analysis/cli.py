@@ -460,6 +460,8 @@ def main(argv=None):
     p.add_argument("--db", default="results/catalog.sqlite", help="use measured wall times from here when present")
     p.set_defaults(func=_plan)
     args = parser.parse_args(argv)     # a malformed command line: argparse's usage line, exit 2
+    if args.func is _simulate:
+        _numba_without_scipy()
     try:
         if getattr(args, "out", None):
             from analysis.store.files import written_path
@@ -496,6 +498,24 @@ def main(argv=None):
                  + (f" (the full traceback is in {log}; please report it)" if log else ""))
         return 1
     return 0
+
+
+def _numba_without_scipy():
+    """Let numba load its implementations of numpy without importing scipy's linear algebra.
+
+    The first kernel a process loads from numba's cache makes numba import its numpy
+    implementations, and one of them, numba.np.arraymath, imports scipy.linalg to see
+    whether BLAS is there (for the inner products of np.convolve and np.correlate, which
+    no simcore kernel calls): a large part of a small job's start-up.  It is imported
+    here with scipy.linalg marked absent, then scipy.linalg is importable again as
+    before; nothing is done when either is already imported."""
+    if "scipy.linalg" in sys.modules or "numba.np.arraymath" in sys.modules:
+        return
+    sys.modules["scipy.linalg"] = None
+    try:
+        import numba.np.arraymath  # noqa: F401
+    finally:
+        del sys.modules["scipy.linalg"]
 
 
 def _say(kind, exc):

@@ -382,6 +382,8 @@ class Realization:
                 problem = f"is not a part of this realization (its scene or seed differs from {last.path}'s)"
             elif part.taps_done < part.first_tap or len(part.records) != part.taps_done - part.first_tap + 1:
                 problem = f"does not hold the taps {part.first_tap}..{part.taps_done} it states"
+            elif missing := [v for v in [*realization.OBSERVABLES, *self.sim.diagnostics] if v not in part.variables]:
+                problem = f"is not a taprelax realization file (no variable {missing[0]})"
             if problem:
                 exc = RealizationFormatError(f"{part.path} {problem}")
                 exc.path = part.path

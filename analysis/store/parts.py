@@ -79,7 +79,7 @@ def read_records(path):
                 if not isinstance(var.dtype, np.dtype) or var.dtype.kind not in "fiub":
                     continue
                 values = var[...]
-                if "dtype" in var.ncattrs() and var.getncattr("dtype") == "bool":                                   # how xarray stores booleans
+                if "dtype" in var.ncattrs() and var.getncattr("dtype") == "bool":     # how xarray stores booleans
                     values = values.astype(bool)
                 elif INTEGER_AS_FLOAT in str(getattr(var, "comment", "")):
                     values = values.astype(np.int64)                # exact: the note says so
@@ -91,9 +91,18 @@ def read_records(path):
     if recorded is not None and str(recorded) != digest(variables):
         raise RealizationFormatError(f"{path} has been changed: its data do not match its recorded checksum "
                                      "(data_sha256): edited or damaged")
-    first = int(attrs["first_tap"])
-    taps = variables.get("tap", np.zeros(0))
-    records = [{} for _ in taps]
+    try:
+        records = _records(variables, dims, int(attrs["first_tap"]))
+    except (KeyError, IndexError, ValueError, TypeError):
+        raise RealizationFormatError(f"{path} is not a taprelax realization file (its taps and profile taps "
+                                     "do not agree)") from None
+    snapshots = {int(t): p for t, p in zip(variables.get("snapshot", ()), variables.get("snapshot_position", ()))}
+    return Records(path, attrs, records, snapshots, variables)
+
+
+def _records(variables, dims, first):
+    """One dict a tap: the per-tap variables, and the profile variables at the profile taps."""
+    records = [{} for _ in variables.get("tap", ())]
     for name, along in dims.items():
         if not along or name in ("tap", "profile_tap", "snapshot"):
             continue
@@ -101,7 +110,8 @@ def read_records(path):
             for k, value in enumerate(variables[name]):
                 records[k][name] = value
         elif along[0] == "profile_tap":
-            for t, value in zip(variables["profile_tap"], variables[name]):
+            for t, value in zip(variables["profile_tap"], variables[name], strict=True):
+                if not 0 <= int(t) - first < len(records):
+                    raise IndexError(t)
                 records[int(t) - first][name] = value
-    snapshots = {int(t): p for t, p in zip(variables.get("snapshot", ()), variables.get("snapshot_position", ()))}
-    return Records(path, attrs, records, snapshots, variables)
+    return records
