@@ -72,7 +72,7 @@ def env():
 
 def one_run(scene, out):
     """{first_tap_seconds, prepare_end_seconds, exit_seconds, prepare_seconds, tap_seconds} of one job."""
-    import xarray as xr
+    from analysis.store.realization import open_realization
     for p in (out, Path(f"{out}.parts")):
         if p.is_file():
             p.unlink()
@@ -87,8 +87,7 @@ def one_run(scene, out):
     for line in proc.stderr.splitlines():
         if line.startswith("taprelax: tap ") and " done at " in line:
             done[int(line.split()[2])] = float(line.rsplit(" ", 1)[1]) - t0
-    with xr.open_dataset(out) as ds:
-        wall = ds["wall_time"].values
+    wall = open_realization(out)["wall_time"].values
     return {"first_tap_seconds": done[1], "prepare_end_seconds": done[0], "exit_seconds": t_exit - t0,
             "cpu_seconds": (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime),
             "prepare_seconds": float(wall[0]), "tap_seconds": float(wall[1])}

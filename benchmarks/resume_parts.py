@@ -72,13 +72,13 @@ def differences(a, b):
     """The variables (but wall_time) and attributes (but the code's and libraries' versions)
     in which two realization files differ."""
     import numpy as np
-    import xarray as xr
-    with xr.open_dataset(a) as da, xr.open_dataset(b) as db:
-        diff = sorted(set(da.variables) ^ set(db.variables))
-        diff += [v for v in set(da.variables) & set(db.variables) if v != "wall_time" and
-                 (da[v].dtype != db[v].dtype or da[v].values.tobytes() != db[v].values.tobytes())]
-        diff += [k for k in set(da.attrs) | set(db.attrs) if k not in VERSIONED and not k.startswith("version__")
-                 and not np.array_equal(np.asarray(da.attrs.get(k)), np.asarray(db.attrs.get(k)))]
+    from analysis.store.realization import open_realization
+    da, db = open_realization(a), open_realization(b)
+    diff = sorted(set(da.variables) ^ set(db.variables))
+    diff += [v for v in set(da.variables) & set(db.variables) if v != "wall_time" and
+             (da[v].dtype != db[v].dtype or da[v].values.tobytes() != db[v].values.tobytes())]
+    diff += [k for k in set(da.attrs) | set(db.attrs) if k not in VERSIONED and not k.startswith("version__")
+             and not np.array_equal(np.asarray(da.attrs.get(k)), np.asarray(db.attrs.get(k)))]
     return diff
 
 

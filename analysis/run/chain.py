@@ -247,7 +247,7 @@ def earlier_part(path, scene, seed, first_tap, taps):
     return best
 
 
-def set_damaged_aside(r, exc, resume):
+def set_damaged_aside(r, exc):
     """A part of the chain of `r` found damaged when it is combined (`Realization.result`): the
     taps of this run are saved as a part, and the damaged file is set aside (never deleted).
 
@@ -256,33 +256,18 @@ def set_damaged_aside(r, exc, resume):
     r : Realization
     exc : RealizationFormatError or FileNotFoundError
         What `Realization.result` raised, with the file as its `path`.
-    resume : bool
-        Whether the run continues its saved parts (then its caller runs again from the part
-        before the damaged one, as a run that had found it at its start would have).
 
     Returns
     -------
-    Path
-        The damaged file.
-
-    Raises
-    ------
-    RunFailed
-        Without `resume`, or when this run's taps could not be saved: what is kept where."""
-    from analysis.run.output import RunFailed
+    bool
+        Whether every tap of this run is saved (`Realization.kept` says where)."""
     from analysis.store.files import set_aside
     r.save_completed()
     if isinstance(exc, RealizationFormatError):
         set_aside(exc.path, str(exc).removeprefix(f"{exc.path} "))
     else:
         print(f"taprelax: warning: {exc.path} has gone", file=sys.stderr)
-    note, resumable = r.kept()
-    if not resume or r.unsaved_because:
-        failed = RunFailed(f"{exc}: not combined; {note}")
-        failed.resumable = resumable
-        raise failed
-    print(f"taprelax: not continuing from {exc.path}: its taps and the later ones run again", file=sys.stderr)
-    return exc.path
+    return not r.unsaved_because
 
 
 def left_behind(saved, ds):

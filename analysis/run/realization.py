@@ -543,7 +543,14 @@ def simulate(scene, seed, taps, out, *, resume=False, segment=WHOLE, checkpoint_
             except (RealizationFormatError, FileNotFoundError) as exc:
                 if not hasattr(exc, "path"):
                     raise
-                damaged = set_damaged_aside(r, exc, resume)
+                if not (set_damaged_aside(r, exc) and resume):
+                    note, resumable = r.kept()
+                    failed = RunFailed(f"{exc}: not combined; {note}")
+                    failed.resumable = resumable
+                    raise failed from None
+                print(f"taprelax: not continuing from {exc.path}: its taps and the later ones run again",
+                      file=sys.stderr)
+                damaged = exc.path
             if damaged is None:
                 write_or_keep(ds, out, r)
                 written = True

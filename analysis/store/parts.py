@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.store.realization import CHECKPOINT_PREFIX, CHECKSUM_ATTR, RealizationFormatError, check_format, digest
+from analysis.store.realization import CHANGED, CHECKPOINT_PREFIX, CHECKSUM_ATTR, RealizationFormatError, check_format, \
+    digest
 
 
 @dataclass(frozen=True)
@@ -89,8 +90,7 @@ def read_records(path):
     check_format(attrs, path)
     recorded = attrs.get(CHECKSUM_ATTR)
     if recorded is not None and str(recorded) != digest(variables):
-        raise RealizationFormatError(f"{path} has been changed: its data do not match its recorded checksum "
-                                     "(data_sha256): edited or damaged")
+        raise RealizationFormatError(f"{path} {CHANGED}")
     try:
         records = _records(variables, dims, int(attrs["first_tap"]))
     except (KeyError, IndexError, ValueError, TypeError):

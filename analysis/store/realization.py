@@ -47,6 +47,7 @@ COMPRESSION = {"zlib": True, "complevel": 4, "shuffle": True}
 TAP_CHUNK = 4096            # taps per chunk of a per-tap variable
 CHECKSUM_ATTR = "data_sha256"   # the SHA-256 of the file's numeric data (`data_checksum`)
 WARNING_ATTR = "warning"        # what a complete-looking file did not reach (`settle_warning`)
+CHANGED = "has been changed: its data do not match its recorded checksum (data_sha256): edited or damaged"
 
 OBSERVABLES = {
     # name: (units, long_name)
@@ -367,7 +368,7 @@ def checksum_problem(ds):
     recorded = ds.attrs.get(CHECKSUM_ATTR)
     if recorded is None or str(recorded) == data_checksum(ds):
         return None
-    return "has been changed: its data do not match its recorded checksum (data_sha256): edited or damaged"
+    return CHANGED
 
 
 def open_realization(path):
