@@ -12,7 +12,7 @@ first new tap (said on stderr when TAPRELAX_TAP_TIMES is set; null for a tree th
 not say it), and finish_seconds, to the process's exit with the output written and the
 parts removed.  It checks that the output equals an uninterrupted run, and prints JSON.
 
-    python benchmarks/resume_parts.py [--parts 1000] [--new-taps 1] [--rounds 3] [--tree DIR ...]
+    python benchmarks/resume_parts.py [--parts 1000] [--new-taps 1] [--rounds 3] [--tree DIR ...] [--saved DIR]
 """
 import argparse
 import json
@@ -88,6 +88,7 @@ def main():
     ap.add_argument("--new-taps", type=int, default=1, help="taps the resumed run adds")
     ap.add_argument("--rounds", type=int, default=3, help="resumes per tree (the median is reported)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--saved", help="a parts folder built before with the same --parts and --seed (not built again)")
     ap.add_argument("--tree", action="append", default=[], help="source tree to time (repeatable; default: this one)")
     args = ap.parse_args()
     trees = [Path(t).resolve() for t in args.tree] or [ROOT]
@@ -95,7 +96,11 @@ def main():
         tmp = Path(tmp)
         t0 = time.perf_counter()
         (tmp / "saved").mkdir()
-        saved = build_parts(tmp / "saved", args.parts, args.seed)
+        if args.saved:              # the parts of an earlier build (of this scene, --seed and --parts)
+            shutil.copytree(args.saved, tmp / "saved" / "r.nc.parts")
+            saved = tmp / "saved" / "r.nc"
+        else:
+            saved = build_parts(tmp / "saved", args.parts, args.seed)
         build_seconds = time.perf_counter() - t0
         n_parts = len(list(Path(f"{saved}.parts").glob("taps~*.nc")))
         taps = args.parts + args.new_taps

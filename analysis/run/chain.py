@@ -190,14 +190,15 @@ def find_chain(candidates, scene, seed, first_tap, taps, by_name=()):
 
 def _longest(spans, first_tap):
     """The chain through {path: (first, last)} from `first_tap`, taking the longest part at each step."""
+    starting = {}
+    for p, (a, b) in spans.items():
+        starting.setdefault(a, []).append(p)
     chain, at = [], first_tap
-    while True:
-        nxt = [p for p, (a, b) in spans.items() if a == at]
-        if not nxt:
-            return chain
-        best = max(nxt, key=lambda p: spans[p][1])
+    while at in starting:
+        best = max(starting[at], key=lambda p: spans[p][1])
         chain.append(best)
         at = spans[best][1] + 1
+    return chain
 
 
 def older_segments(out, first_tap, taps):
