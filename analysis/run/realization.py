@@ -15,9 +15,10 @@ one go and the parts are removed.  A run that fails or is killed keeps its parts
 `--resume` continues from the last one, the only one it opens before it goes on
 (the others are taken for the taps their names state); the others are read once,
 cheaply, when the output is combined, each checked against its checksum, and one
-that is damaged is set aside and its taps run again from the part before it.  A progress save that fails costs only itself (the run
-goes on, its taps in memory); an interrupt saves the taps since the last save first,
-and a signal during any of these writes waits for it (analysis.store.files.signals_held).
+that is damaged is set aside and its taps run again from the part before it.  A
+progress save that fails costs only itself (the run goes on, its taps in memory); an
+interrupt saves the taps since the last save first, and a signal during any of these
+writes waits for it (analysis.store.files.signals_held).
 
 An output may cover only taps first_tap..taps (a workflow `Segment`): it then
 starts from the state at the end of `start_from`, the part before it.
