@@ -501,21 +501,24 @@ def main(argv=None):
 
 
 def _numba_without_scipy():
-    """Let numba load its implementations of numpy without importing scipy's linear algebra.
+    """Let numba load its implementations of numpy without scipy's linear algebra or cffi.
 
     The first kernel a process loads from numba's cache makes numba import its numpy
-    implementations, and one of them, numba.np.arraymath, imports scipy.linalg to see
-    whether BLAS is there (for the inner products of np.convolve and np.correlate, which
-    no simcore kernel calls): a large part of a small job's start-up.  It is imported
-    here with scipy.linalg marked absent, then scipy.linalg is importable again as
-    before; nothing is done when either is already imported."""
-    if "scipy.linalg" in sys.modules or "numba.np.arraymath" in sys.modules:
-        return
-    sys.modules["scipy.linalg"] = None
-    try:
-        import numba.np.arraymath  # noqa: F401
-    finally:
-        del sys.modules["scipy.linalg"]
+    implementations and typing extensions: numba.np.arraymath imports scipy.linalg to see
+    whether BLAS is there (for the inner products of np.convolve and np.correlate), and
+    numba.core.typing.cffi_utils imports cffi and its C parser (to type cffi functions);
+    no simcore kernel calls either, and together they are a large part of a small job's
+    start-up.  Those two modules are imported here with scipy.linalg and cffi marked
+    absent, then both are importable again as before; a module already imported, or
+    whose library is, is left alone."""
+    for module, library in (("numba.np.arraymath", "scipy.linalg"), ("numba.core.typing.cffi_utils", "cffi")):
+        if module in sys.modules or library in sys.modules:
+            continue
+        sys.modules[library] = None
+        try:
+            __import__(module)
+        finally:
+            del sys.modules[library]
 
 
 def _say(kind, exc):
