@@ -1,7 +1,9 @@
 """A single-node SLURM cluster brought up by hand for tests (munged, slurmctld, slurmd as root).
 
 Everything lives in one scratch folder: the munge key and socket, slurm.conf
-(one node, one partition, no accounting), state and spool directories, logs;
+(one node, one partition, no accounting; a time limit's SIGTERM is followed by
+SIGKILL KILL_WAIT s later, with no grace minutes, to each job step's process group,
+which also holds a process whose parent died), state and spool directories, logs;
 every finished job is a line of log/jobcomp.txt (JobId=..., TimeLimit=...).
 Clients find it through SLURM_CONF.  The daemons are stopped by process id.
 """
@@ -14,6 +16,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+KILL_WAIT = 30      # s from a time limit's SIGTERM to SIGKILL: room for a run to save its taps
 DAEMONS = ("munged", "mungekey", "slurmctld", "slurmd", "sbatch", "squeue", "sinfo")
 
 
@@ -54,7 +57,7 @@ SlurmctldPidFile={root / 'slurmctld.pid'}
 SlurmdPidFile={root / 'slurmd.pid'}
 SlurmctldLogFile={root / 'log' / 'slurmctld.log'}
 SlurmdLogFile={root / 'log' / 'slurmd.log'}
-ProctrackType=proctrack/linuxproc
+ProctrackType=proctrack/pgid
 TaskPlugin=task/none
 MpiDefault=none
 ReturnToService=2
@@ -65,6 +68,8 @@ AccountingStorageType=accounting_storage/none
 JobAcctGatherType=jobacct_gather/none
 JobCompType=jobcomp/filetxt
 JobCompLoc={root / 'log' / 'jobcomp.txt'}
+KillWait={KILL_WAIT}
+OverTimeLimit=0
 MailProg=/bin/true
 NodeName={host} CPUs={cpus} RealMemory={memory_mb} State=UNKNOWN
 PartitionName=debug Nodes={host} Default=YES MaxTime=INFINITE State=UP
