@@ -2,7 +2,9 @@
 # (snakemake-executor-plugin-slurm):
 #   snakemake --workflow-profile workflow/profiles/slurm --configfile config/paper_mc.yaml
 # A simulate job's time limit comes from analysis/run/cost.py (twice the
-# estimate from N, taps and measured throughput, plus 10 minutes).
+# cost model's estimate from N and taps, plus 10 minutes).  At the limit the
+# segment saves its taps on SIGTERM: the cluster's KillWait must leave time for
+# that save (the default, 30 s, does; docs/CLUSTER.md, "Time limits").
 #
 # Group or chain.  Many short realizations (minutes each) overload a scheduler
 # one job apiece: realizations run as one job each form the job group
