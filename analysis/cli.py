@@ -9,9 +9,11 @@ from analysis.config import scene as scenes
 
 @dataclass(frozen=True)
 class CatalogEntry:
-    """What the catalog records of a run: the database, the realization a segment belongs
-    to (its row; None: the output itself), the taps of the whole realization (None: the
-    run's), the sweep and the swept scene keys."""
+    """What a run records: its records folder (None: no record), the database a person's
+    `--catalog` names (merged into at the end; None: the workflow's merge does it), the
+    realization a segment belongs to (its row; None: the output itself), the taps of the
+    whole realization (None: the run's), the sweep and the swept scene keys."""
+    records: str = None
     catalog: str = None
     realization: str = None
     realization_taps: int = None
@@ -29,10 +31,17 @@ def _segment_of(args):
                    realization_taps=getattr(args, "realization_taps", None))
 
 
+def _records_folder(args):
+    """The records folder of a command: --records, else records/ beside --catalog's database."""
+    import os
+    if getattr(args, "records", None) or not getattr(args, "catalog", None):
+        return getattr(args, "records", None)
+    return os.path.join(os.path.dirname(args.catalog), "records")
+
+
 def _catalog_entry_of(args):
-    return CatalogEntry(catalog=args.catalog, realization=getattr(args, "realization", None),
-                        realization_taps=getattr(args, "realization_taps", None),
-                        sweep=getattr(args, "sweep", None),
+    return CatalogEntry(records=_records_folder(args), catalog=args.catalog, realization=getattr(args, "realization", None),
+                        realization_taps=getattr(args, "realization_taps", None), sweep=getattr(args, "sweep", None),
                         swept=tuple(k for k in getattr(args, "swept", "").split(",") if k))
 
 
@@ -131,35 +140,43 @@ def progress_bar():
 
 def _run(args, sc, seed, taps, bed, segment, entry):
     from analysis.run.realization import simulate
+    from analysis.store.files import signals_held
     realization_path = entry.realization or args.out
     total = entry.realization_taps if entry.realization_taps is not None else taps
-    cat = None
-    if entry.catalog:
-        from analysis.store.catalog import Catalog
-        cat = Catalog(entry.catalog)
-        cat.start(realization_path, sc.mapping, seed, total, sweep=entry.sweep,
-                  swept=list(entry.swept), taps_done=segment.first_tap - 1)
-    from analysis.store.files import signals_held
+    rec = None
+    if entry.records:
+        from analysis.store.records import JobRecord, guarded, record_path, start_row
+        rec = JobRecord(record_path(entry.records, args.out), realization_path, args.out)
+        guarded(rec, rec.start, start_row(sc.mapping, seed, total, sweep=entry.sweep, swept=entry.swept,
+                                           taps_done=segment.first_tap - 1))
     try:
-        ds = simulate(sc, seed, taps, args.out, resume=args.resume, segment=segment,
-                      checkpoint_seconds=args.checkpoint_seconds, progress=progress_bar(), bed=bed)
-    except BaseException as exc:
-        written = getattr(exc, "written", None)       # stopped by a signal once the output was written
-        if written is not None:
-            _say_written(exc, args.out, written)
-            with signals_held(act=False):
-                _record(cat, args.out, realization_path, entry, written)
-        elif cat:
-            with signals_held(act=False):
-                cat.failed(realization_path, f"{type(exc).__name__}: {exc}", segment=args.out)
-        raise
-    try:
-        with signals_held():          # the catalog says what the file holds before a signal is acted on
-            _record(cat, args.out, realization_path, entry, ds)
-    except BaseException as exc:
-        if not isinstance(exc, Exception):
-            _say_written(exc, args.out, ds)
-        raise
+        try:
+            ds = simulate(sc, seed, taps, args.out, resume=args.resume, segment=segment,
+                          checkpoint_seconds=args.checkpoint_seconds, bed=bed,
+                          progress=_progress(rec, segment.first_tap, args.checkpoint_seconds))
+        except _configuration_errors():
+            if rec:
+                rec.restore()            # a refused command records nothing
+            raise
+        except BaseException as exc:
+            written = getattr(exc, "written", None)       # stopped by a signal once the output was written
+            if written is not None:
+                _say_written(exc, args.out, written)
+                with signals_held(act=False):
+                    _record(rec, entry, written)
+            elif rec:
+                with signals_held(act=False):
+                    guarded(rec, rec.failed, f"{type(exc).__name__}: {exc}")
+            raise
+        try:
+            with signals_held():          # the record says what the file holds before a signal is acted on
+                _record(rec, entry, ds)
+        except BaseException as exc:
+            if not isinstance(exc, Exception):
+                _say_written(exc, args.out, ds)
+            raise
+    finally:
+        _merge_into(entry)
     failed = ds.attrs["status"] == "failed"
     nu = ds["nu"].values
     wall = float(ds["wall_time"].values.sum())
@@ -170,18 +187,26 @@ def _run(args, sc, seed, taps, bed, segment, entry):
           + f"wall={wall:.1f}s{state}")
 
 
-def _record(cat, out, realization_path, entry, ds):
-    """Record a written run in the catalog (None: no catalog)."""
-    if not cat:
-        return
-    cat.record_file(out)          # its SHA-256: a later run tells a modified or truncated file
-    if ds.attrs["status"] == "failed":
-        own = not str(ds.attrs.get("reason", "")).startswith("the segment before failed")
-        cat.failed(realization_path, ds.attrs["reason"], segment=out if own else None)
-    elif entry.realization:
-        cat.progress(realization_path, int(ds.attrs["taps_done"]))
-    else:
-        cat.complete(out)
+def _progress(rec, first_tap, every):
+    """The progress factory of a run: a bar on a terminal; the record's taps done every `every` s."""
+    if rec is None:
+        return progress_bar()
+    from analysis.store.records import RecordingProgress
+    return RecordingProgress(rec, first_tap, every, progress_bar())
+
+
+def _record(rec, entry, ds):
+    """Record a written run (rec None: no record)."""
+    if rec:
+        from analysis.store.records import guarded
+        guarded(rec, rec.finished, ds, entry.realization is None)
+
+
+def _merge_into(entry):
+    """Merge the records into the database a person's --catalog names (a warning if it cannot)."""
+    if entry.catalog:
+        from analysis.store.merge import merge_or_warn
+        merge_or_warn(entry.catalog, entry.records, f"recorded in {entry.records}, not yet in {entry.catalog}")
 
 
 def _say_written(exc, out, ds):
@@ -195,16 +220,14 @@ def _combine(args):
     from analysis.run.combine import combine_files
     from analysis.store.files import locked
     _plain_output(args.out, args.parts)
+    entry = _catalog_entry_of(args)
     with locked(args.out):
         ds = combine_files(args.parts, args.out)
-        if args.catalog:
-            from analysis.store.catalog import Catalog
-            cat = Catalog(args.catalog)
-            cat.record_file(args.out)
-            if ds.attrs["status"] == "failed":
-                cat.failed(args.out, ds.attrs["reason"])
-            else:
-                cat.complete(args.out)
+        if entry.records:
+            from analysis.store.records import JobRecord, guarded, record_path
+            rec = JobRecord(record_path(entry.records, args.out), args.out, args.out)
+            guarded(rec, rec.finished, ds, True, entry.sweep, entry.swept)
+    _merge_into(entry)
     print(f"{args.out}: {len(args.parts)} parts, taps 0..{ds.attrs['taps_done']}, status {ds.attrs['status']}")
 
 
@@ -239,10 +262,23 @@ def _show(df, fmt):
 
 
 def _catalog(args):
-    from analysis.store.catalog import Catalog
-    cat = Catalog(args.db, create=False)
-    if args.sync:
-        cat.sync()
+    from pathlib import Path
+    from analysis.store import merge
+    from analysis.store.catalog import Catalog, CatalogError
+    records = args.records or str(Path(args.db).parent / "records")
+    if args.rebuild:
+        base = Path(records).parent
+        n = merge.rebuild(args.db, records, roots=[(base / "realizations", True), (base / "segments", False)])
+        print(f"taprelax: {args.db} rebuilt from {n} records and the files under {base}", file=sys.stderr)
+    elif args.sync or args.merge:
+        try:      # (--sync merges first)
+            n, seconds = merge.timed_merge(args.db, records, sync=args.sync)
+            print(f"taprelax: merged {n} records into {args.db} in {seconds:.2f} s", file=sys.stderr)
+        except CatalogError as exc:
+            if "cannot be written now" not in str(exc):
+                raise
+            _say("warning", exc)          # locked by another process: shown from the records meanwhile
+    cat = Catalog(args.db, create=False, records=records)
     if args.datasets:
         _show(cat.datasets(), args.format)
         return
@@ -263,7 +299,8 @@ def _pull(args):
     from analysis.store.files import write_atomic
     from analysis.store.realization import encoding
     _plain_output(args.out, (args.db,))
-    cat = Catalog(args.db, create=False)
+    from pathlib import Path
+    cat = Catalog(args.db, create=False, records=args.records or str(Path(args.db).parent / "records"))
     if cat.holds_run_file(args.out):
         raise scenes.SceneError(f"--out {args.out}: is a realization or segment file the catalog records; "
                                 "choose another output")
@@ -338,10 +375,16 @@ def _adaptive_round(args):
     next_exist = bool(args.next) and all(Path(f).exists() for f in args.next)
     d = decide(args.files, until, args.max, next_exist=next_exist)
     d.update(sweep=args.sweep, point=args.point, round=args.round, point_values=json.loads(args.point_values))
-    if args.catalog:
-        from analysis.store.catalog import Catalog
-        Catalog(args.catalog).adaptive_decision(args.sweep, args.point, args.round, d)
     write_text_atomic(args.out, yaml.safe_dump(d, sort_keys=False))
+    entry = _catalog_entry_of(args)
+    if entry.records:
+        import math
+        from analysis.store.records import other_record
+        decision = {k: d[k] for k in ("sweep", "point", "round", "seeds", "target", "met", "hit_max", "more",
+                                      "core_hours")}
+        decision["error"] = d["error"] if math.isfinite(d["error"]) else None
+        other_record(entry.records, args.out, "adaptive", decision=decision)
+    _merge_into(entry)
     state = "met" if d["met"] else ("max reached, NOT met" if d["hit_max"] else "not met")
     print(f"{args.sweep} {args.point} round {args.round}: {d['seeds']} seeds, error {d['error']:.3g} "
           f"(target {d['target']:g}): {state}{'; next round' if d['more'] else ''}")
@@ -376,7 +419,8 @@ def _run_options(p):
                    help="continue the realization in --out (and its saved progress in OUT.parts/) to --taps")
     p.add_argument("--checkpoint-seconds", type=float, default=300.0,
                    help="save progress as a part in OUT.parts/ this often (default 300 s; inf: never)")
-    p.add_argument("--catalog", help="results database to record the run in (e.g. results/catalog.sqlite)")
+    p.add_argument("--catalog", help="results database to record the run in (e.g. results/catalog.sqlite): the "
+                   "run's record goes to the records folder beside it (or --records) and is merged at the end")
 
 
 def _segment_options(p):
@@ -391,6 +435,8 @@ def _segment_options(p):
                         "(a workflow segment whose realization was given more taps)")
     p.add_argument("--record-failure", action="store_true",
                    help="a failed run writes --out with status 'failed' and the reason, and exits 0 (the workflow's mode)")
+    p.add_argument("--records", metavar="DIR", help="records folder to write the job's record in (the workflow's "
+                   "results/records; the workflow merges it into the catalog: a job never opens the database)")
     p.add_argument("--realization", metavar="FILE", help="the realization a segment belongs to (its catalog row)")
     p.add_argument("--realization-taps", type=int, help="taps of the whole realization (catalog), default --taps")
     p.add_argument("--sweep", help="sweep name recorded in the catalog")
@@ -414,7 +460,10 @@ def main(argv=None):
     p = sub.add_parser("combine", help="combine the parts (segments) of a realization into its file")
     p.add_argument("parts", nargs="+", help="part files in tap order")
     p.add_argument("--out", required=True)
-    p.add_argument("--catalog", help="results database to record the realization in")
+    p.add_argument("--catalog", help="results database to record the realization in (merged at the end)")
+    p.add_argument("--records", metavar="DIR", help="records folder to write the realization's record in")
+    p.add_argument("--sweep", help="sweep name recorded in the catalog")
+    p.add_argument("--swept", default="", help="comma-separated swept scene keys recorded in the catalog")
     p.set_defaults(func=_combine)
 
     p = sub.add_parser("catalog", help="query the results database into a table")
@@ -431,7 +480,13 @@ def main(argv=None):
     p.add_argument("--datasets", action="store_true", help="list derived datasets instead")
     p.add_argument("--adaptive", action="store_true",
                    help="list the points of adaptive sweeps instead: seeds used, error reached, met, hit_max")
-    p.add_argument("--sync", action="store_true", help="first re-check complete rows against their files")
+    p.add_argument("--records", metavar="DIR", help="the records folder (default: records/ beside --db); "
+                   "records not merged yet are shown too")
+    p.add_argument("--merge", action="store_true", help="first merge the records into the database")
+    p.add_argument("--sync", action="store_true",
+                   help="first merge, then re-check complete rows against their files")
+    p.add_argument("--rebuild", action="store_true",
+                   help="first build the database anew from the records and the files (replaces it)")
     p.add_argument("--format", choices=["table", "csv", "json"], default="table")
     p.set_defaults(func=_catalog)
 
@@ -439,6 +494,7 @@ def main(argv=None):
     p.add_argument("--db", default="results/catalog.sqlite")
     p.add_argument("--sweep", required=True)
     p.add_argument("--where", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--records", metavar="DIR", help="the records folder (default: records/ beside --db)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=_pull)
 
@@ -452,6 +508,7 @@ def main(argv=None):
     p.add_argument("--point", required=True)
     p.add_argument("--point-values", default="{}", help="the point's swept values, as JSON {column: value}")
     p.add_argument("--catalog")
+    p.add_argument("--records", metavar="DIR", help="records folder to write the decision's record in")
     p.add_argument("--out", required=True)
     p.set_defaults(func=_adaptive_round)
 
@@ -460,7 +517,11 @@ def main(argv=None):
     p.add_argument("--db", default="results/catalog.sqlite", help="use measured wall times from here when present")
     p.set_defaults(func=_plan)
     args = parser.parse_args(argv)     # a malformed command line: argparse's usage line, exit 2
+    import os
     try:
+        if getattr(args, "out", None) and args.command in ("simulate", "segment", "combine") and os.path.islink(args.out):
+            raise scenes.SceneError(f"--out {args.out}: is a symbolic link (to {os.readlink(args.out)}); give the file "
+                                    "itself (a write would replace the link, not its target)")
         if getattr(args, "out", None):
             from analysis.store.files import written_path
             args.out = written_path(args.out)     # every check sees the file the write will reach

@@ -1,35 +1,37 @@
-"""The results database: an embedded SQLite catalog of realizations and derived datasets.
+"""The results database: an SQLite catalog of realizations and derived datasets.
 
 One row per realization file (keyed by its path): model, sweep, the swept
 point, every scene parameter, seed, taps requested and done, status, wall
 time, code version, the file's SHA-256 and the tap intensity in every
 convention (`INTENSITY`: Gamma, a/d, A, omega, f, duration, the bed height
-before tap 1, epsilon, the lift energy per sphere), read from the file.  A job registers its realization as
-"running" before it starts and "complete" only after the file is in place, so
-a job that failed ("failed", with the reason) or was killed (left "running")
-is never listed as complete.  A realization chained over several jobs
-(segments) is "running" while a segment runs and "partial" between segments,
-with taps_done / taps_requested; it is "complete" once its segments are
-combined.  The failures of each job output are counted (`failures`), so the
-workflow can retry exactly the jobs that failed.  `sync` re-checks complete
-rows against their files.  One row per derived dataset (ensemble cubes,
-figure datasets).
+before tap 1, epsilon, the lift energy per sphere), read from the file.  A
+realization is "running" while a job runs on it, "partial" between the
+segments of a chained realization, "complete" or "failed" (with the reason)
+once its file is in place; a killed job leaves it "running", never complete.
+The failures of each job output are counted (`failures`), so the workflow can
+retry exactly the jobs that failed.  The size and times of every file the runs
+wrote (`files`) let a later check tell a changed file.  One row per derived
+dataset (ensemble cubes, figure datasets), and per adaptive point.
+
+Jobs never open the database: they write records (analysis.store.records),
+which one process merges (analysis.store.merge; the table `merged` says which
+record versions are in).  A reader opens the database read-only and, given the
+records folder, sees it with the records not merged yet applied in memory.
 """
-import hashlib
 import json
 import math
 import os
 import sqlite3
-import time
+import sys
 from contextlib import closing
 from pathlib import Path
+from urllib.parse import quote
 
 import numpy as np
 import pandas as pd
 
 from analysis.store.cf import dotted_key
-from analysis.store.provenance import code_version
-from analysis.store.realization import INTENSITY_VARIABLES, flat_scene
+from analysis.store.records import INTENSITY, in_order, intensity_of, iter_records, resolve, sha256  # noqa: F401
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS realizations (
@@ -42,49 +44,37 @@ CREATE TABLE IF NOT EXISTS adaptive (
     sweep TEXT, point TEXT, round INTEGER, seeds INTEGER, error REAL, target REAL, met INTEGER,
     hit_max INTEGER, more INTEGER, core_hours REAL, updated TEXT, PRIMARY KEY (sweep, point));
 CREATE TABLE IF NOT EXISTS files (
-    path TEXT PRIMARY KEY, checksum TEXT, size INTEGER, mtime_ns INTEGER, updated TEXT);
+    path TEXT PRIMARY KEY, checksum TEXT, size INTEGER, mtime_ns INTEGER, updated TEXT, ctime_ns INTEGER);
 CREATE TABLE IF NOT EXISTS datasets (
     path TEXT PRIMARY KEY, kind TEXT, sweep TEXT, n_inputs INTEGER, checksum TEXT,
     code_version TEXT, updated TEXT);
+CREATE TABLE IF NOT EXISTS merged (record TEXT PRIMARY KEY, seq INTEGER, time_ns INTEGER);
 """
 COLUMNS = ["path", "sweep", "model", "seed", "taps_requested", "taps_done", "status", "wall_time",
            "code_version", "checksum", "updated", "reason"]
-# The tap intensity in every convention (docs/MODELS.md, "Tap intensity"): column -> the
-# per-tap variable(s) of a realization file it is read from, at tap 1 (the first tap: a
-# drive's A, Gamma, ... are the same at every tap; h and epsilon are those before tap 1).
-# Filled when the realization completes; NULL before, and where the model has no such value.
-INTENSITY = INTENSITY_VARIABLES
+# columns a catalog of an earlier version may lack: added by the next merge (NULL in old rows)
+OPTIONAL = {"realizations": tuple(INTENSITY), "files": ("ctime_ns",)}
 
 
-def sha256(path):
-    """The SHA-256 of the content of the file `path`, as 64 hexadecimal digits (str)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _now():
-    return time.strftime("%Y-%m-%dT%H:%M:%S%z")
-
-
-def _json_default(v):
-    if isinstance(v, np.generic):
-        return v.item()
-    raise TypeError(f"not JSON serialisable: {v!r}")
-
-
-def _json(v):
-    # JSON has no infinity: keep it readable and exact as a string
-    def fix(x):
-        return "inf" if isinstance(x, float) and math.isinf(x) else x
-    return json.dumps({k: fix(x) for k, x in v.items()}, default=_json_default, sort_keys=True)
+def timeout_seconds():
+    """How long a connection waits for another process's lock, in s
+    (TAPRELAX_CATALOG_TIMEOUT, default 120)."""
+    try:
+        return float(os.environ.get("TAPRELAX_CATALOG_TIMEOUT", "120"))
+    except ValueError:
+        return 120.0
 
 
 class CatalogError(ValueError):
     """A results database that is missing, not a taprelax catalog, or asked for a key it
     does not hold; the message names the database or the key."""
+
+
+class _Kept(sqlite3.Connection):
+    """An in-memory database that outlives the `closing` of each query."""
+
+    def close(self):
+        pass
 
 
 class Catalog:
@@ -96,42 +86,67 @@ class Catalog:
         The database file; the paths of the files it records are stored relative to
         its folder.
     create : bool
-        Create it (and its tables) when missing; False: it must exist already, so a
-        query never creates an empty database nor adds tables to a foreign one.
+        True: the writer (analysis.store.merge): create the database and its tables
+        when missing.  False: a reader: it must exist (or `records` hold records), is
+        opened read-only and never written, nor are tables added to it.
+    records : path, optional
+        A reader's records folder: the records not merged yet are applied to an
+        in-memory copy, which the queries then read.
 
     Raises
     ------
     CatalogError
-        When `path` is a folder, not a regular file, missing (create=False), not an
-        SQLite database or not a taprelax catalog.
+        When `path` is a folder, not a regular file, missing (a reader with no
+        records), not an SQLite database or not a taprelax catalog.
     """
 
-    def __init__(self, path="results/catalog.sqlite", create=True):
+    def __init__(self, path="results/catalog.sqlite", create=True, records=None):
         self.path = Path(path)
+        self.readonly = not create
+        self._memory = None
         if str(path) == "" or self.path.is_dir():
             raise CatalogError(f"results database {str(path)!r} is a directory, not an SQLite file")
         if self.path.exists() and not self.path.is_file():
             raise CatalogError(f"results database {path} is not a regular file")
-        if not create and not self.path.exists():
-            raise CatalogError(f"no results database at {path}")
-        tables = self._check() if self.path.exists() else {}
         if not create:
+            if records is not None:
+                if overlay(self, records):
+                    return
+            if not self.path.exists():
+                raise CatalogError(f"no results database at {path}")
+            tables = self._check()
             if not {"realizations", "datasets"} <= set(tables):
                 raise CatalogError(f"{path} is an SQLite database but not a taprelax catalog (no realizations table)")
             return
+        if self.path.exists():
+            self._check()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             with closing(self._connect()) as db, db:
                 db.executescript(SCHEMA)
-            self._add_intensity_columns()
+            self._add_optional_columns()
         except sqlite3.DatabaseError as exc:
             raise CatalogError(f"results database {path} is not a usable SQLite database ({exc})") from None
+
+    def in_memory(self, source=None):
+        """Make this catalog an in-memory database: a copy of the file (`source`: an open
+        connection to it) or, with none, an empty catalog; it is never written back."""
+        self._memory = sqlite3.connect(":memory:", factory=_Kept)
+        if source is not None:
+            source.backup(self._memory)
+        self._memory.executescript(SCHEMA)
+        have = {t: _columns(self._memory, t) for t in OPTIONAL}
+        for table, names in OPTIONAL.items():
+            for name in names:
+                if name not in have[table]:
+                    self._memory.execute(f'ALTER TABLE {table} ADD COLUMN "{name}" '
+                                         f'{"REAL" if table == "realizations" else "INTEGER"}')
 
     def _check(self):
         """{table: [column, ...]} of an existing SQLite file whose pages are sound (`PRAGMA quick_check`)
         and whose tables have SCHEMA's columns; else CatalogError naming the cause and what to do."""
         try:
-            with closing(self._connect()) as db:
+            with closing(self._connect(readonly=True)) as db:
                 found = [r[0] for r in db.execute("PRAGMA quick_check")]
                 tables = {t: _columns(db, t) for t in _tables(db)}
         except sqlite3.OperationalError as exc:         # locked past the timeout, unreadable
@@ -140,123 +155,49 @@ class Catalog:
             if "not a database" in str(exc):
                 raise CatalogError(f"results database {self.path} is not an SQLite database ({exc})") from None
             found = [str(exc)]
-        aside = "move it aside (a new catalog records the runs made from then on)"
+        aside = "move it aside (`taprelax catalog --rebuild` makes a new one from the files and records)"
         if found != ["ok"]:
             raise CatalogError(f"results database {self.path} is damaged (sqlite: {'; '.join(found)[:200]}): recover "
                                f"what it holds with `sqlite3 {self.path} .recover | sqlite3 NEW.sqlite` and use that, "
                                f"or {aside}")
         for table, columns in tables.items():
             want = _COLUMNS.get(table, columns)
-            extra = [c for c in columns if c not in want and not (table == "realizations" and c in INTENSITY)]
-            missing = [c for c in want if c not in columns]
+            optional = OPTIONAL.get(table, ())
+            extra = [c for c in columns if c not in want and c not in optional]
+            missing = [c for c in want if c not in columns and c not in optional]
             if extra or missing:
                 what = f"a column {extra[0]!r} that taprelax does not write" if extra else f"no column {missing[0]!r}"
                 raise CatalogError(f"{self.path} is not a taprelax catalog: its table {table} has {what}; give the "
                                    f"catalog the runs wrote, or {aside}")
         return tables
 
-    def _add_intensity_columns(self):
-        """The INTENSITY columns, added to a catalog written before they existed (its rows keep NULL)."""
+    def _add_optional_columns(self):
+        """The OPTIONAL columns, added to a catalog written before they existed (its rows keep NULL)."""
         with closing(self._connect()) as db, db:
-            have = {r[1] for r in db.execute("PRAGMA table_info(realizations)")}
-            for name in INTENSITY:
-                if name not in have:
-                    try:
-                        db.execute(f'ALTER TABLE realizations ADD COLUMN "{name}" REAL')
-                    except sqlite3.OperationalError as exc:   # another job added it just now
-                        if "duplicate column" not in str(exc):
-                            raise
+            for table, names in OPTIONAL.items():
+                have = set(_columns(db, table))
+                for name in names:
+                    if name not in have:
+                        kind = "REAL" if table == "realizations" else "INTEGER"
+                        db.execute(f'ALTER TABLE {table} ADD COLUMN "{name}" {kind}')
 
-    def _connect(self):
-        # many jobs may write at once: wait for the lock rather than fail
-        return sqlite3.connect(self.path, timeout=120)
+    def _connect(self, readonly=None):
+        if self._memory is not None:
+            return self._memory
+        if self.readonly if readonly is None else readonly:
+            uri = f"file:{quote(str(self.path.resolve()))}?mode=ro"
+            return sqlite3.connect(uri, uri=True, timeout=timeout_seconds())
+        return sqlite3.connect(self.path, timeout=timeout_seconds())
 
-    def _key(self, path):
-        """Files are stored relative to the catalog's folder, so results/ can move as a whole."""
+    def key(self, path):
+        """The key of the file `path`: its path relative to the catalog's folder (str), so
+        results/ can move as a whole."""
         return os.path.relpath(Path(path).resolve(), self.path.resolve().parent)
+
+    _key = key
 
     def _file(self, key):
         return (self.path.resolve().parent / key).resolve()
-
-    def start(self, path, scene, seed, taps, sweep=None, swept=(), taps_done=None):
-        """Register the realization `path` as "running": a job starts on it.
-
-        Parameters
-        ----------
-        path : path
-            The realization file.
-        scene : mapping
-            Its resolved scene (every parameter but seed and taps is recorded).
-        seed : int
-        taps : int
-            Taps requested.
-        sweep : str, optional
-            The sweep it belongs to.
-        swept : iterable of str
-            The dotted keys of its swept parameters (its point).
-        taps_done : int, optional
-            Taps already in earlier segments (None or negative: none).
-        """
-        flat = flat_scene({k: v for k, v in scene.items() if k not in ("seed", "taps")})
-        point = {k: flat.get(k) for k in swept}
-        done = None if taps_done is None or taps_done < 0 else int(taps_done)
-        with closing(self._connect()) as db, db:
-            db.execute("INSERT OR REPLACE INTO realizations (path, sweep, model, point, params, seed, "
-                       "taps_requested, taps_done, status, reason, wall_time, code_version, checksum, updated) "
-                       "VALUES (?, ?, ?, ?, ?, ?, ?, ?, 'running', NULL, NULL, ?, NULL, ?)",
-                       (self._key(path), sweep, scene["model"], _json(point), _json(flat), int(seed), int(taps),
-                        done, code_version(), _now()))
-
-    def progress(self, path, taps_done):
-        """A segment of the realization `path` finished: "partial", `taps_done` (int) the last tap done."""
-        with closing(self._connect()) as db, db:
-            db.execute("UPDATE realizations SET status='partial', taps_done=?, updated=? WHERE path=?",
-                       (int(taps_done), _now(), self._key(path)))
-
-    def complete(self, path):
-        """Record a realization file that is in place; its status is read from the file itself.
-
-        Also records its taps done, wall time (s), code version, SHA-256, tap
-        intensity (`intensity_of`) and, as its `reason`, the file's `warning` if it has one.
-
-        Parameters
-        ----------
-        path : path
-            The realization file.
-        """
-        import xarray as xr
-        with xr.open_dataset(path) as ds:
-            status = ds.attrs.get("status", "unknown")
-            taps_done = int(ds.attrs["taps_done"])
-            wall = float(ds["wall_time"].sum())
-            code = ds.attrs.get("code_version")
-            intensity = intensity_of(ds)
-            warning = ds.attrs.get("warning")      # what a complete file did not reach (unsettled beds)
-        names = ", ".join(f'"{k}"=?' for k in intensity)
-        with closing(self._connect()) as db, db:
-            db.execute(f"UPDATE realizations SET status=?, taps_done=?, wall_time=?, code_version=?, checksum=?, "
-                       f"reason=?, updated=?, {names} WHERE path=?",
-                       (status, taps_done, wall, code, sha256(path), warning, _now(), *intensity.values(), self._key(path)))
-
-    def failed(self, path, reason, segment=None):
-        """Record that the realization `path` failed.
-
-        Parameters
-        ----------
-        path : path
-        reason : str
-            Why (its first 2000 characters are kept).
-        segment : path, optional
-            The job output whose own run failed: its failure count grows, which makes
-            the workflow retry that job.
-        """
-        with closing(self._connect()) as db, db:
-            db.execute("UPDATE realizations SET status='failed', reason=?, updated=? WHERE path=?",
-                       (str(reason)[:2000], _now(), self._key(path)))
-            if segment is not None:
-                db.execute("INSERT INTO failures VALUES (?, 1, ?, ?) ON CONFLICT(path) DO UPDATE SET "
-                           "count=count+1, reason=excluded.reason, updated=excluded.updated",
-                           (self._key(segment), str(reason)[:2000], _now()))
 
     def failure_counts(self):
         """How often the job of each job output failed.
@@ -269,47 +210,6 @@ class Catalog:
         with closing(self._connect()) as db:
             rows = db.execute("SELECT path, count FROM failures").fetchall()
         return {str(self._file(p)): int(c) for p, c in rows}
-
-    def dataset(self, path, kind, sweep=None, n_inputs=0):
-        """Record a derived dataset (an ensemble cube, a figure dataset) with its SHA-256.
-
-        Parameters
-        ----------
-        path : path
-        kind : str
-            What it is (an analysis kind, "ensemble", ...).
-        sweep : str, optional
-        n_inputs : int
-            The number of files it was made from.
-        """
-        with closing(self._connect()) as db, db:
-            db.execute("INSERT OR REPLACE INTO datasets VALUES (?, ?, ?, ?, ?, ?, ?)",
-                       (self._key(path), kind, sweep, int(n_inputs), sha256(path), code_version(), _now()))
-
-    def record_file(self, path):
-        """Record the SHA-256, size and modification time of a file the workflow wrote, so
-        that a later run can tell it was changed or truncated.
-
-        Parameters
-        ----------
-        path : path
-            A segment or a realization file.
-        """
-        self._record_files([path])
-
-    def _record_files(self, paths):
-        """record_file for many files, in one transaction (the first check of a results tree
-        adopts every file it finds)."""
-        rows = []
-        for path in paths:
-            p = Path(path)
-            st = p.stat()
-            rows.append((self._key(p), sha256(p), st.st_size, st.st_mtime_ns, _now()))
-        if not rows:
-            return
-        with closing(self._connect()) as db, db:
-            db.executescript(SCHEMA)      # a catalog made before the files table existed
-            db.executemany("INSERT OR REPLACE INTO files VALUES (?, ?, ?, ?, ?)", rows)
 
     def holds_run_file(self, path):
         """Whether `path` is a realization or a segment this catalog records (bool): what runs
@@ -324,86 +224,18 @@ class Catalog:
                     pass
         return False
 
-    def damaged(self, paths, readable=None):
-        """{path: why} for the existing files among `paths` that differ from what was recorded
-        when they were written (SHA-256; hashed only when the size or modification time
-        changed).  A file with no record is checked by `readable(path)` (None when it is
-        fine, else why not) and then recorded; so is a file whose content is unchanged.
-
-        Parameters
-        ----------
-        paths : iterable of path
-        readable : callable, optional
-            readable(path) -> None or why the file cannot be used.
-
-        Returns
-        -------
-        dict
-            {pathlib.Path: why it is damaged}.
-        """
+    def recorded_files(self):
+        """{key: (checksum, size, mtime_ns, ctime_ns)} of the files the runs wrote, and
+        {key: (checksum, status)} of the realizations with a checksum."""
         with closing(self._connect()) as db:
             tables = _tables(db)
-            files = ({k: (c, s, m) for k, c, s, m in db.execute("SELECT path, checksum, size, mtime_ns FROM files")}
-                     if "files" in tables else {})
-            complete = dict(db.execute("SELECT path, checksum FROM realizations WHERE checksum IS NOT NULL"))
-        bad, adopt = {}, []
-        for path in paths:
-            p = Path(path)
-            try:
-                st = p.stat()
-            except FileNotFoundError:
-                continue
-            key = self._key(p)
-            checksum, size, mtime = files.get(key, (complete.get(key), None, None))
-            if checksum is not None and (size, mtime) == (st.st_size, st.st_mtime_ns):
-                continue                                   # as written: no need to read it
-            if checksum is not None:
-                if sha256(p) != checksum:
-                    bad[p] = "differs from the SHA-256 recorded when it was written (modified or truncated)"
-                else:
-                    adopt.append(p)
-                continue
-            why = readable(p) if readable else None
-            if why:
-                bad[p] = why
-            else:
-                adopt.append(p)
-        self._record_files(adopt)
-        return bad
-
-    def set_status(self, path, status, reason=None):
-        """Set the status (str, e.g. "missing" or "modified") and the reason (str or None)
-        of the realization `path`, if the catalog has it."""
-        with closing(self._connect()) as db, db:
-            db.execute("UPDATE realizations SET status=?, reason=?, updated=? WHERE path=?",
-                       (status, reason, _now(), self._key(path)))
-
-    def sync(self):
-        """Re-check every complete row against its file: gone -> 'missing', changed -> 'modified';
-        remove the temporary files killed writers left beside the files the catalog knows.
-
-        Returns
-        -------
-        int
-            The number of rows whose status changed.
-        """
-        from analysis.store.files import clean_stale_tmp
-        with closing(self._connect()) as db:
-            tables = _tables(db)
-            keys = [r[0] for r in db.execute("SELECT path FROM realizations")]
-            keys += [r[0] for r in db.execute("SELECT path FROM files")] if "files" in tables else []
-        for folder in sorted({self._file(k).parent for k in keys}):
-            clean_stale_tmp(folder, recursive=False)
-        changed = 0
-        with closing(self._connect()) as db, db:
-            rows = db.execute("SELECT path, checksum FROM realizations WHERE status='complete'").fetchall()
-            for path, checksum in rows:
-                p = self._file(path)
-                status = "missing" if not p.exists() else ("modified" if sha256(p) != checksum else None)
-                if status:
-                    db.execute("UPDATE realizations SET status=?, updated=? WHERE path=?", (status, _now(), path))
-                    changed += 1
-        return changed
+            files = {}
+            if "files" in tables:
+                ctime = "ctime_ns" if "ctime_ns" in _columns(db, "files") else "NULL"
+                files = {k: v for k, *v in db.execute(f"SELECT path, checksum, size, mtime_ns, {ctime} FROM files")}
+            rows = {k: (c, s) for k, c, s in
+                    db.execute("SELECT path, checksum, status FROM realizations WHERE checksum IS NOT NULL")}
+        return files, rows
 
     def realizations(self, model=None, sweep=None, status=None, where=None, columns=None):
         """Realizations as a DataFrame; `where` = {dotted scene key or INTENSITY column: value}
@@ -492,27 +324,6 @@ class Catalog:
             rows = dict(db.execute("SELECT path, point FROM realizations").fetchall())
         return {p: json.loads(rows[self._key(p)]) for p in paths}
 
-    def adaptive_decision(self, sweep, point, round_, decision):
-        """The decision after round `round_` of an adaptive point (analysis.stats.adaptive):
-        seeds used, error reached, whether the target is met or the point hit `max`.
-
-        Parameters
-        ----------
-        sweep, point : str
-            The sweep and the point's label.
-        round_ : int
-        decision : dict
-            As analysis.stats.adaptive.decide returns it (error: standard error, 1;
-            core_hours: h).
-        """
-        error = decision["error"] if math.isfinite(decision["error"]) else None
-        with closing(self._connect()) as db, db:
-            db.executescript(SCHEMA)      # a catalog made before adaptive sweeps existed
-            db.execute("INSERT OR REPLACE INTO adaptive VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                       (sweep, point, int(round_), int(decision["seeds"]), error, float(decision["target"]),
-                        int(decision["met"]), int(decision["hit_max"]), int(decision["more"]),
-                        float(decision["core_hours"]), _now()))
-
     def adaptive_points(self, sweep=None):
         """The adaptive points as a DataFrame: sweep, point, round, seeds, error, target, met,
         hit_max (the point stopped at `max` without meeting its target), more, core_hours
@@ -535,30 +346,107 @@ class Catalog:
         return df
 
 
-def intensity_of(ds):
-    """The tap intensity of a realization dataset in every convention, at tap 1.
+def _apply(db, cat, record_file, rec):
+    """Apply one record to the open database `db` of the catalog `cat`."""
+    kind, updated = rec.get("kind"), rec.get("updated")
+    target = cat.key(resolve(record_file, rec["path"]))
+    if kind == "realization":
+        row = {k: v for k, v in rec.get("row", {}).items()}
+        if row:
+            cols = list(row) + ["updated"]
+            names = ", ".join(f'"{c}"' for c in cols)
+            sets = ", ".join(f'"{c}"=excluded."{c}"' for c in cols)
+            db.execute(f"INSERT INTO realizations (path, {names}) VALUES ({', '.join('?' * (len(cols) + 1))}) "
+                       f"ON CONFLICT(path) DO UPDATE SET {sets}", (target, *row.values(), updated))
+        out = cat.key(resolve(record_file, rec["out"])) if rec.get("out") else target
+        if rec.get("file"):
+            _file_row(db, out, rec["file"], updated)
+        if rec.get("failures"):
+            db.execute("INSERT OR REPLACE INTO failures VALUES (?, ?, ?, ?)",
+                       (out, int(rec["failures"]), rec.get("failure_reason"), updated))
+    elif kind == "dataset":
+        d = rec["dataset"]
+        db.execute("INSERT OR REPLACE INTO datasets VALUES (?, ?, ?, ?, ?, ?, ?)",
+                   (target, d["kind"], d.get("sweep"), int(d.get("n_inputs", 0)), d["checksum"], d.get("code_version"),
+                    updated))
+    elif kind == "adaptive":
+        d = rec["decision"]
+        db.execute("INSERT OR REPLACE INTO adaptive VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                   (d["sweep"], d["point"], int(d["round"]), int(d["seeds"]), d.get("error"), float(d["target"]),
+                    int(d["met"]), int(d["hit_max"]), int(d["more"]), float(d["core_hours"]), updated))
+    elif kind == "check":
+        if rec.get("file"):
+            _file_row(db, target, rec["file"], updated)
+        if rec.get("status"):
+            db.execute("UPDATE realizations SET status=?, reason=?, updated=? WHERE path=?",
+                       (rec["status"], rec.get("reason"), updated, target))
+    db.execute("INSERT OR REPLACE INTO merged VALUES (?, ?, ?)",
+               (cat.key(record_file), int(rec.get("seq", 0)), int(rec.get("time_ns", 0))))
+
+
+def _file_row(db, key, st, updated):
+    db.execute("INSERT OR REPLACE INTO files (path, checksum, size, mtime_ns, updated, ctime_ns) VALUES (?, ?, ?, ?, ?, ?)",
+               (key, st["checksum"], st["size"], st["mtime_ns"], updated, st.get("ctime_ns")))
+
+
+def _pending(db, cat, records):
+    """The records under `records` whose version the open database `db` does not hold, in order."""
+    merged = {}
+    if "merged" in _tables(db):
+        merged = {k: (s, t) for k, s, t in db.execute("SELECT record, seq, time_ns FROM merged")}
+    pairs = iter_records(records)
+    return in_order([(p, r) for p, r in pairs
+                     if merged.get(cat.key(p)) != (int(r.get("seq", 0)), int(r.get("time_ns", 0)))])
+
+
+def overlay(cat, records):
+    """Make the reader `cat` an in-memory copy of its database with the records not merged
+    yet applied.
 
     Parameters
     ----------
-    ds : xarray.Dataset
-        A realization dataset.
+    cat : Catalog
+        A reader (create=False).
+    records : path
+        The records folder.
 
     Returns
     -------
-    dict
-        {INTENSITY column: value in the variable's units}; None where the file has no
-        such variable, no tap 1 or a value that is not finite.
+    bool
+        True when `cat` now reads the copy; False when it reads the file itself (nothing
+        to apply) or there is neither a database nor a record.
     """
-    out = {}
-    for column, names in INTENSITY.items():
-        value = None
-        for name in names:
-            if name in ds and 1 in ds["tap"].values:
-                v = float(ds[name].sel(tap=1))
-                value = v if math.isfinite(v) else None
-                break
-        out[column] = value
-    return out
+    if not cat.path.exists():
+        pairs = iter_records(records)
+        if not pairs:
+            return False
+        cat.in_memory()
+        with closing(cat._connect()) as db, db:
+            for p, r in in_order(pairs):
+                _apply(db, cat, p, r)
+        return True
+    try:
+        tables = cat._check()
+        if "realizations" not in tables:
+            raise CatalogError(f"{cat.path} has no realizations table")
+        with closing(cat._connect()) as src:
+            pending = _pending(src, cat, records)
+            if not pending:
+                return False
+            cat.in_memory(src)
+    except CatalogError as exc:
+        pairs = iter_records(records)
+        if not pairs:
+            raise
+        print(f"taprelax: warning: {exc}; showing what the records in {records} say "
+              "(`taprelax catalog --rebuild` makes the database anew from them)", file=sys.stderr)
+        cat.in_memory()
+        pending = in_order(pairs)
+    cat.readonly = True
+    with closing(cat._connect()) as db, db:
+        for p, r in pending:
+            _apply(db, cat, p, r)
+    return True
 
 
 def _columns(db, table):

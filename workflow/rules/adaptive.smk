@@ -28,9 +28,9 @@ checkpoint adaptive_round:
     params:
         taprelax=TAPRELAX,
         args=adaptive_round_args,
-        catalog=CATALOG,
+        records=RECORDS,
     shell:
-        "{params.taprelax} adaptive-round {input:q} {params.args} --catalog {params.catalog:q} --out {output:q} > {log:q} 2>&1"
+        "{params.taprelax} adaptive-round {input:q} {params.args} --records {params.records:q} --out {output:q} > {log:q} 2>&1"
 
 
 rule adaptive_point:

@@ -15,6 +15,7 @@ rule aggregate:
         rows=lambda wc: {REALIZATION.format(sweep=wc.sweep, point=p): i for i, p in enumerate(SWEEPS[wc.sweep].scenes)},
         analyses=lambda wc: SWEEPS[wc.sweep].analyses,
         catalog=CATALOG,
+        records=RECORDS,
     script:
         "../scripts/aggregate.py"
 
@@ -39,6 +40,7 @@ rule analysis:
         model=lambda wc: SWEEPS[wc.sweep].model,
         options=lambda wc: SWEEPS[wc.sweep].options.get(wc.kind, {}),
         catalog=CATALOG,
+        records=RECORDS,
     script:
         "../scripts/analysis.py"
 
@@ -61,6 +63,7 @@ rule report:
         ensembles=lambda wc: {n: ENSEMBLE.format(sweep=n) for n in SWEEPS},
         comparisons=lambda wc: comparison_outputs(),
         catalog=CATALOG,
+        records=RECORDS,
     script:
         "../scripts/report.py"
 
@@ -81,5 +84,6 @@ rule compare:
         swept=lambda wc: {s: SWEEPS[s].swept for s in COMPARISONS[wc.name]["sweeps"]},
         title=lambda wc: COMPARISONS[wc.name].get("title", wc.name),
         catalog=CATALOG,
+        records=RECORDS,
     script:
         "../scripts/compare.py"

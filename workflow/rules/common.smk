@@ -5,7 +5,8 @@ from pathlib import Path
 
 from snakemake.exceptions import WorkflowError
 
-from analysis.store.catalog import Catalog
+from analysis.store.catalog import Catalog, CatalogError
+from analysis.store import merge as catalog_merge
 from analysis.run.cost import check_workflow_jobs, seconds_per_tap, slurm_runtime_minutes
 from analysis.present.kinds import KINDS as ANALYSES
 from analysis.config.scene import SceneError, read_yaml_file
@@ -20,6 +21,10 @@ except SceneError as exc:
     raise WorkflowError(str(exc))
 
 CATALOG = config.get("catalog", "results/catalog.sqlite")
+# What each job says about its output (analysis.store.records): jobs write records here, never
+# the catalog; this process (the one writer) merges them into CATALOG, which may be on a local
+# disk while results/ is on a shared filesystem.
+RECORDS = "results/records"
 
 # Every path the workflow writes, stated once; the rules and the helpers below use these.
 REALIZATION = "results/realizations/{sweep}/{point}.nc"
@@ -80,10 +85,50 @@ class Interpreter:
 
 TAPRELAX = Interpreter(sys.executable)
 
+
+
+def _read_only_invocation():
+    """Whether this Snakemake invocation only reads (a dry run, --touch aside: a listing, a
+    graph, a summary, a lint): then nothing under results/ nor the catalog is written."""
+    if not workflow.is_main_process:
+        return True
+    try:
+        from snakemake.cli import get_argument_parser
+        args, _ = get_argument_parser().parse_known_args(sys.argv[1:])
+    except (Exception, SystemExit):
+        return False
+    return any(getattr(args, name, False) for name in (
+        "dryrun", "touch", "dag", "rulegraph", "filegraph", "d3dag", "summary", "detailed_summary",
+        "list_rules", "list_target_rules", "lint", "list_changes", "print_compilation", "unlock", "cleanup_metadata"))
+
+
+READ_ONLY = _read_only_invocation()
+
+
+def read_catalog():
+    """The catalog as the records say it is now (a reader: never written), or None when there
+    is neither a database nor a record; a damaged one is named in a warning."""
+    try:
+        return Catalog(CATALOG, create=False, records=RECORDS)
+    except CatalogError as exc:
+        if Path(CATALOG).exists():
+            print(f"taprelax: warning: {exc}", file=sys.stderr)
+        return None
+
+
+def merge_records(when):
+    """Merge the jobs' records into the catalog (a warning when it cannot be written now)."""
+    try:
+        catalog_merge.merge(CATALOG, RECORDS)
+    except (CatalogError, OSError) as exc:
+        print(f"taprelax: warning: {when}: {exc}", file=sys.stderr)
+
+
 # how often each job output has failed: a failed realization is written as a file with
 # status "failed" (so the rest of the sweep goes on); a new failure count is a changed
 # parameter of its job, which makes the next run retry exactly the jobs that failed
-FAILURES = Catalog(CATALOG).failure_counts() if Path(CATALOG).exists() else {}
+_read = read_catalog() if workflow.is_main_process else None
+FAILURES = _read.failure_counts() if _read is not None else {}
 COMPARISONS = config.get("comparisons", {})
 for _name, _cmp in COMPARISONS.items():
     for _s in _cmp["sweeps"]:
@@ -185,35 +230,54 @@ def _readable(path):
     return None
 
 
-def check_results():
+def check_results(write=True):
     """Before any job: realization and segment files that were truncated or modified since
-    they were written (their SHA-256 in the catalog; files it has no record of must open)
-    are set aside as NAME.corrupt-TIME, so that Snakemake rebuilds them as missing targets;
-    the catalog marks deleted and set-aside realizations; the temporary files killed
-    writers left under results/ are removed.  Only in the main process (a cluster job
-    parses this file again, while other jobs write)."""
+    they were written (their SHA-256, size, modification and change times in the catalog;
+    files it has no record of must open) are set aside as NAME.corrupt-TIME, so that
+    Snakemake rebuilds them as missing targets; the catalog marks deleted and set-aside
+    realizations, and complete again those whose original bytes are back; the temporary
+    files killed writers left under results/ are removed.  The jobs' records are merged
+    first (a missing catalog is rebuilt from them).  write=False (a dry run): only says
+    what a run would set aside; nothing is written."""
     from analysis.store.files import OutputBusy, clean_stale_tmp, locked, set_aside
-    clean_stale_tmp("results")
-    if not Path(CATALOG).exists():
+    if write:
+        clean_stale_tmp("results")
+        merge_records("merging the jobs' records before the run")
+    cat = read_catalog()
+    if cat is None:
         return
-    cat = Catalog(CATALOG)
     every = all_segments(adaptive=True) + [f for name in SWEEPS for f in realization_files(name)]
-    for path, why in cat.damaged(every, readable=_readable).items():
+    found = catalog_merge.check(cat, every, readable=_readable, expected=_EXPECTED)
+    if not write:
+        if found["bad"]:
+            print(f"taprelax: warning: {len(found['bad'])} file(s) differ from what was recorded "
+                  f"(first: {next(iter(found['bad']))}); a run sets them aside and rebuilds them", file=sys.stderr)
+        return
+    aside = {}
+    for path, why in found["bad"].items():
         try:
             with locked(path):          # never a file a live writer is making
-                new = set_aside(path, why)
+                aside[path] = set_aside(path, why).name
         except OutputBusy:
             continue
-        cat.set_status(path, "modified", f"{why}; set aside as {new.name}, to be rebuilt")
-    complete = cat.realizations(status="complete", columns=["path"])["path"]
-    for path in complete:
-        if path in _EXPECTED and not Path(path).exists():
-            cat.set_status(path, "missing", "the file is gone; to be rebuilt")
+    try:
+        catalog_merge.record_check(RECORDS, found, aside)
+    except OSError as exc:
+        print(f"taprelax: warning: could not record the check in {RECORDS}: {exc}", file=sys.stderr)
+    merge_records("merging the check's records")
 
 
 if workflow.is_main_process and SWEEPS:
     _EXPECTED = {str(Path(f).resolve()) for name in SWEEPS for f in realization_files(name)}
-    check_results()
+    check_results(write=not READ_ONLY)
+
+
+onsuccess:
+    merge_records("merging the jobs' records at the end")
+
+
+onerror:
+    merge_records("merging the jobs' records at the end")
 
 
 def simulate_args(wc):
@@ -229,7 +293,7 @@ def simulate_args(wc):
     args += [f"--start-from {q(f)}" for f in previous_segment(wc)]
     args.append("--supersede-older")   # an older, shorter file of this segment: continued, then removed
     args += [f"--realization {q(REALIZATION.format(sweep=wc.sweep, point=wc.point))}",
-             f"--catalog {q(CATALOG)}", f"--sweep {q(wc.sweep)}",
+             f"--records {q(RECORDS)}", f"--sweep {q(wc.sweep)}",
              f"--swept {q(','.join(sw.keys.values()))}", "--record-failure",
              "--resume"]   # a rerun continues from the progress a killed or failed job saved (OUT.parts/)
     return " ".join(args)

@@ -1,6 +1,6 @@
-# The catalog is written by the jobs themselves (running -> complete/failed);
-# this last step re-checks every complete row against its file and exports the
-# table for people to read.
+# Jobs write records (results/records/), never the catalog; this last step, a
+# local job, merges them into the catalog, re-checks every complete row against
+# its file and exports the table for people to read.
 
 
 rule register:
@@ -11,10 +11,13 @@ rule register:
         CATALOG_CSV,
     log:
         log("register"),
+    localrule: True
     conda:
         "../envs/taprelax.yaml"
     params:
         taprelax=TAPRELAX,
         catalog=CATALOG,
+        records=RECORDS,
     shell:
-        "{params.taprelax} catalog --db {params.catalog:q} --sync --format csv > {output:q} 2> {log:q}"
+        "{params.taprelax} catalog --db {params.catalog:q} --records {params.records:q} --sync --format csv "
+        "> {output:q} 2> {log:q}"

@@ -8,6 +8,8 @@
 # `realization` combines the segments into results/realizations/, bit for bit
 # one uninterrupted run.  A run that fails is written with status "failed" and
 # its reason, so the rest of the sweep goes on; the next run retries it.
+# Jobs write records (results/records/), never the catalog: the workflow's own
+# process merges them (common.smk).
 # On a cluster, realizations of one segment form the job group "simulate": the
 # SLURM profile batches k of them into one cluster job (see its group-components).
 
@@ -65,6 +67,9 @@ rule realization:
         point=".+",
     params:
         taprelax=TAPRELAX,
-        catalog=CATALOG,
+        records=RECORDS,
+        sweep=lambda wc: wc.sweep,
+        swept=lambda wc: ",".join(SWEEPS[wc.sweep].keys.values()),
     shell:
-        "{params.taprelax} combine {input:q} --out {output:q} --catalog {params.catalog:q} > {log:q} 2>&1"
+        "{params.taprelax} combine {input:q} --out {output:q} --records {params.records:q} --sweep {params.sweep:q} "
+        "--swept {params.swept:q} > {log:q} 2>&1"

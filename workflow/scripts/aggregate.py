@@ -2,7 +2,7 @@ import sys
 
 sys.stderr = open(snakemake.log[0], "w")
 
-from analysis.store.catalog import Catalog
+from analysis.store.records import dataset_record
 from analysis.stats.ensemble import records, cube, finished, series_cube
 from analysis.present.products import ensemble_dataset
 from analysis.store.files import write_atomic
@@ -26,4 +26,5 @@ if points is not None:
 ens.attrs["n_missing"] = len(missing)
 ens.attrs["missing_realizations"] = "\n".join(missing) if missing else "none"
 write_atomic(ens, snakemake.output[0])
-Catalog(snakemake.params.catalog).dataset(snakemake.output[0], "ensemble", snakemake.wildcards.sweep, len(files))
+# recorded for the catalog, which the workflow's own process merges (a job never opens it)
+dataset_record(snakemake.params.records, snakemake.output[0], "ensemble", snakemake.wildcards.sweep, len(files))

@@ -3,7 +3,7 @@ import sys
 sys.stderr = open(snakemake.log[0], "w")
 
 from analysis.store import cf
-from analysis.store.catalog import Catalog
+from analysis.store.records import dataset_record
 from analysis.present.kinds import draw, product
 from analysis.store.files import write_atomic
 
@@ -20,6 +20,6 @@ ds.attrs.update(sweep=sweep, analysis=kind)
 write_atomic(ds, snakemake.output.dataset)
 title = {"mc": "MC", "dem": "DEM"}.get(snakemake.params.model, "") + f" {sweep}"
 draw(kind, ds, snakemake.params.swept, snakemake.output.figure, title)
-cat = Catalog(snakemake.params.catalog)
-cat.dataset(snakemake.output.dataset, f"figure_dataset:{kind}", sweep, 1)
-cat.dataset(snakemake.output.figure, f"figure:{kind}", sweep, 1)
+# recorded for the catalog, which the workflow's own process merges (a job never opens it)
+dataset_record(snakemake.params.records, snakemake.output.dataset, f"figure_dataset:{kind}", sweep, 1)
+dataset_record(snakemake.params.records, snakemake.output.figure, f"figure:{kind}", sweep, 1)

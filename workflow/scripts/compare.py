@@ -3,7 +3,7 @@ import sys
 sys.stderr = open(snakemake.log[0], "w")
 
 from analysis.store import cf
-from analysis.store.catalog import Catalog
+from analysis.store.records import dataset_record
 from analysis.present.figures import comparison as draw_comparison
 from analysis.present.products import comparison
 from analysis.store.files import write_atomic
@@ -15,6 +15,6 @@ ds = comparison(datasets, snakemake.params.swept)
 ds.attrs.update(comparison=snakemake.wildcards.name, sweeps=", ".join(snakemake.params.sweeps))
 write_atomic(ds, snakemake.output.dataset)
 draw_comparison(ds, snakemake.output.figure, snakemake.params.title)
-cat = Catalog(snakemake.params.catalog)
-cat.dataset(snakemake.output.dataset, "figure_dataset:comparison", None, len(datasets))
-cat.dataset(snakemake.output.figure, "figure:comparison", None, len(datasets))
+# recorded for the catalog, which the workflow's own process merges (a job never opens it)
+dataset_record(snakemake.params.records, snakemake.output.dataset, "figure_dataset:comparison", None, len(datasets))
+dataset_record(snakemake.params.records, snakemake.output.figure, "figure:comparison", None, len(datasets))
