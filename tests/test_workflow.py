@@ -15,6 +15,7 @@ import yaml
 
 from analysis.store import cf
 from analysis.store.catalog import Catalog
+from analysis.store.merge import CatalogWriter
 from test_realization import assert_same_realization
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -142,7 +143,7 @@ def test_pull_gives_the_cube_and_the_catalog_lists_what_is_in_progress(workdir, 
     assert main(["catalog", "--db", db, "--in-progress"]) == 0
     assert "(no rows)" in capsys.readouterr().out            # everything finished
     scene = yaml.safe_load(xr.open_dataset(workdir / "results/realizations/smoke/gamma~0.2/seed~0.nc").attrs["scene"])
-    cat = Catalog(tmp_path / "catalog.sqlite")                # a chained realization between two segments
+    cat = CatalogWriter(tmp_path / "catalog.sqlite")          # a chained realization between two segments
     cat.start(tmp_path / "r.nc", scene, 0, 90000, sweep="long", taps_done=1999)
     cat.progress(tmp_path / "r.nc", 4000)
     assert main(["catalog", "--db", str(tmp_path / "catalog.sqlite"), "--in-progress", "--format", "csv"]) == 0

@@ -31,7 +31,8 @@ import numpy as np
 import pandas as pd
 
 from analysis.store.cf import dotted_key
-from analysis.store.records import INTENSITY, in_order, intensity_of, iter_records, resolve, sha256  # noqa: F401
+from analysis.store.realization import INTENSITY_VARIABLES
+from analysis.store.records import in_order, intensity_of, iter_records, resolve, sha256  # noqa: F401  (API)
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS realizations (
@@ -50,6 +51,11 @@ CREATE TABLE IF NOT EXISTS datasets (
     code_version TEXT, updated TEXT);
 CREATE TABLE IF NOT EXISTS merged (record TEXT PRIMARY KEY, seq INTEGER, time_ns INTEGER);
 """
+# The tap intensity in every convention (docs/MODELS.md, "Tap intensity"): column -> the
+# per-tap variable(s) of a realization file it is read from, at tap 1 (the first tap: a
+# drive's A, Gamma, ... are the same at every tap; h and epsilon are those before tap 1).
+# Filled when the realization completes; NULL before, and where the model has no such value.
+INTENSITY = INTENSITY_VARIABLES
 COLUMNS = ["path", "sweep", "model", "seed", "taps_requested", "taps_done", "status", "wall_time",
            "code_version", "checksum", "updated", "reason"]
 # columns a catalog of an earlier version may lack: added by the next merge (NULL in old rows)
@@ -275,8 +281,8 @@ class Catalog:
                 df = pd.read_sql_query(query + " ORDER BY path", db, params=args)
         except (sqlite3.DatabaseError, pd.errors.DatabaseError) as exc:
             raise CatalogError(f"results database {self.path} cannot be read ({exc})") from None
-        params = [json.loads(p) for p in df["params"]] if len(df) else []
-        points = [json.loads(p) for p in df["point"]] if len(df) else []
+        params = [json.loads(p or "{}") for p in df["params"]] if len(df) else []
+        points = [json.loads(p or "{}") for p in df["point"]] if len(df) else []
         known = sorted({k for p in params for k in p})
         keep = np.ones(len(df), dtype=bool)
         for key, want in (where or {}).items():
@@ -322,7 +328,7 @@ class Catalog:
         """
         with closing(self._connect()) as db:
             rows = dict(db.execute("SELECT path, point FROM realizations").fetchall())
-        return {p: json.loads(rows[self._key(p)]) for p in paths}
+        return {p: json.loads(rows[self._key(p)] or "{}") for p in paths}
 
     def adaptive_points(self, sweep=None):
         """The adaptive points as a DataFrame: sweep, point, round, seeds, error, target, met,

@@ -289,3 +289,55 @@ def timed_merge(path, records, sync=False):
     if sync:
         _sync_after_merge(path, records)
     return n, time.perf_counter() - t0
+
+
+class CatalogWriter(Catalog):
+    """A catalog written from Python in one process (a person's script, a test): each call
+    writes a record to `records` and merges it at once, as the workflow's jobs and merge do.
+
+    Parameters
+    ----------
+    path : path
+        The database file (created when missing).
+    records : path, optional
+        The records folder (default: records/ beside the database).
+    """
+
+    def __init__(self, path="results/catalog.sqlite", records=None):
+        super().__init__(path)
+        self.records = Path(records) if records is not None else self.path.parent / "records"
+
+    def _job(self, path, out=None):
+        from analysis.store.records import JobRecord, record_path
+        return JobRecord(record_path(self.records, out or path), path, out or path)
+
+    def start(self, path, scene, seed, taps, sweep=None, swept=(), taps_done=None):
+        """Register the realization `path` as "running" (analysis.store.records.start_row)."""
+        from analysis.store.records import start_row
+        self._job(path).start(start_row(scene, seed, taps, sweep=sweep, swept=swept, taps_done=taps_done))
+        merge(self.path, self.records)
+
+    def progress(self, path, taps_done):
+        """A segment of the realization `path` finished: "partial", `taps_done` (int) the last tap done."""
+        rec = self._job(path)
+        rec.rec["row"] = dict((rec.before or {}).get("row", {}))
+        rec.write(status="partial", taps_done=int(taps_done))
+        merge(self.path, self.records)
+
+    def complete(self, path):
+        """Record the realization file `path`, in place: its row as the file states it."""
+        import xarray as xr
+        rec = self._job(path)
+        rec.rec["row"] = dict((rec.before or {}).get("row", {}))
+        with xr.open_dataset(path) as ds:
+            rec.finished(ds, True)
+        merge(self.path, self.records)
+
+    def record_file(self, path):
+        """Record the SHA-256, size and times of a file the runs wrote."""
+        other_record(self.records, path, "check", file=file_stat(path))
+        merge(self.path, self.records)
+
+    def sync(self):
+        """`sync`: the number of rows whose status changed (int)."""
+        return sync(self.path, self.records)

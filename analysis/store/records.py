@@ -23,17 +23,13 @@ import os
 import time
 from pathlib import Path
 
-import numpy as np
-
 from analysis.store.provenance import code_version
-from analysis.store.realization import INTENSITY_VARIABLES, flat_scene
 
+# (light imports only: the jobs write records, and numpy, xarray and the realization format
+# are imported where a function needs them)
 FORMAT = "taprelax-record"
 VERSION = 1
 SUFFIX = ".json"
-# The tap intensity in every convention (docs/MODELS.md, "Tap intensity"): column -> the
-# per-tap variable(s) of a realization file it is read from, at tap 1.
-INTENSITY = INTENSITY_VARIABLES
 
 
 def sha256(path):
@@ -51,7 +47,7 @@ def now():
 
 
 def _json_default(v):
-    if isinstance(v, np.generic):
+    if hasattr(v, "item") and hasattr(v, "dtype"):       # a numpy scalar
         return v.item()
     raise TypeError(f"not JSON serialisable: {v!r}")
 
@@ -139,7 +135,7 @@ def in_order(pairs):
     return sorted(pairs, key=lambda pr: (pr[1].get("time_ns", 0), pr[1].get("seq", 0), str(pr[0])))
 
 
-def write_record(path, rec):
+def write_record(path, rec, updated=None):
     """Write the record `rec` (dict) to `path` atomically, with the next sequence number.
 
     Parameters
@@ -148,19 +144,36 @@ def write_record(path, rec):
         The record file.
     rec : dict
         Its content; `format`, `version`, `seq`, `time_ns` and `updated` are set here.
+    updated : str, optional
+        The time it states (default: now).
 
     Returns
     -------
     dict
         The record as written.
     """
-    from analysis.store.files import write_text_atomic
     old = read_record(path)
     seq = int(old.get("seq", 0)) + 1 if old else 1
     rec = {**rec, "format": FORMAT, "version": VERSION, "seq": max(seq, int(rec.get("seq", 0)) + 1),
-           "time_ns": time.time_ns(), "updated": now()}
-    write_text_atomic(path, json.dumps(rec, default=_json_default, sort_keys=True))
+           "time_ns": time.time_ns(), "updated": updated or now()}
+    _write_atomic(Path(path), json.dumps(rec, default=_json_default, sort_keys=True))
     return rec
+
+
+def _write_atomic(path, text):
+    """`text` into `path` through a temporary file beside it, flushed, then renamed over it
+    (a reader sees the old record or the new one, never a part)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def realization_row(ds):
@@ -179,6 +192,7 @@ def realization_row(ds):
         INTENSITY column.
     """
     import yaml
+    from analysis.store.realization import flat_scene
     scene = yaml.safe_load(ds.attrs["scene"]) if "scene" in ds.attrs else {}
     flat = flat_scene({k: v for k, v in (scene or {}).items() if k not in ("seed", "taps")})
     status = ds.attrs.get("status", "unknown")
@@ -204,8 +218,9 @@ def intensity_of(ds):
         {INTENSITY column: value in the variable's units}; None where the file has no
         such variable, no tap 1 or a value that is not finite.
     """
+    from analysis.store.realization import INTENSITY_VARIABLES
     out = {}
-    for column, names in INTENSITY.items():
+    for column, names in INTENSITY_VARIABLES.items():
         value = None
         for name in names:
             if name in ds and 1 in ds["tap"].values:
@@ -237,12 +252,13 @@ def start_row(scene, seed, taps, sweep=None, swept=(), taps_done=None):
     dict
         Every column of the realization row; those not known yet are None.
     """
+    from analysis.store.realization import INTENSITY_VARIABLES, flat_scene
     flat = flat_scene({k: v for k, v in scene.items() if k not in ("seed", "taps")})
     row = {"sweep": sweep, "model": scene["model"], "point": params_json({k: flat.get(k) for k in swept}),
            "params": params_json(flat), "seed": int(seed), "taps_requested": int(taps),
            "taps_done": None if taps_done is None or taps_done < 0 else int(taps_done), "status": "running",
            "reason": None, "wall_time": None, "code_version": code_version(), "checksum": None}
-    row.update({k: None for k in INTENSITY})
+    row.update({k: None for k in INTENSITY_VARIABLES})
     return row
 
 
@@ -330,7 +346,7 @@ class JobRecord:
             except FileNotFoundError:
                 pass
             return
-        self.rec = write_record(self.path, {**self.before, "seq": self.rec.get("seq", 0)})
+        self.rec = write_record(self.path, {**self.before, "seq": self.rec.get("seq", 0)}, self.before.get("updated"))
 
 
 def guarded(rec, write, *args):

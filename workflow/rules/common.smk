@@ -249,9 +249,10 @@ def check_results(write=True):
     every = all_segments(adaptive=True) + [f for name in SWEEPS for f in realization_files(name)]
     found = catalog_merge.check(cat, every, readable=_readable, expected=_EXPECTED)
     if not write:
-        if found["bad"]:
-            print(f"taprelax: warning: {len(found['bad'])} file(s) differ from what was recorded "
-                  f"(first: {next(iter(found['bad']))}); a run sets them aside and rebuilds them", file=sys.stderr)
+        # named, and their jobs shown as to run (a changed `attempt`); nothing is moved
+        for path, why in found["bad"].items():
+            print(f"taprelax: warning: {path} {why}: a run sets it aside and rebuilds it", file=sys.stderr)
+            DAMAGED.add(str(Path(path).resolve()))
         return
     aside = {}
     for path, why in found["bad"].items():
@@ -267,6 +268,7 @@ def check_results(write=True):
     merge_records("merging the check's records")
 
 
+DAMAGED = set()     # a dry run's damaged files (a run sets them aside instead)
 if workflow.is_main_process and SWEEPS:
     _EXPECTED = {str(Path(f).resolve()) for name in SWEEPS for f in realization_files(name)}
     check_results(write=not READ_ONLY)
@@ -321,8 +323,10 @@ def simulate_group(wc):
 
 
 def failures_of(wc):
-    """How often this segment's job has failed (a parameter of the job: a new failure reruns it)."""
-    return FAILURES.get(str(Path(segment_file(wc.sweep, wc.point, wc.first, wc.last)).resolve()), 0)
+    """How often this segment's job has failed (a parameter of the job: a new failure reruns it);
+    one more in a dry run where its file is damaged, so that the dry run shows the rerun."""
+    path = str(Path(segment_file(wc.sweep, wc.point, wc.first, wc.last)).resolve())
+    return FAILURES.get(path, 0) + (path in DAMAGED)
 
 
 def runtime_minutes(wc):
