@@ -264,7 +264,7 @@ def _show(df, fmt):
 def _catalog(args):
     from pathlib import Path
     from analysis.store import merge
-    from analysis.store.catalog import Catalog, CatalogError
+    from analysis.store.catalog import Catalog, CatalogBusy
     records = args.records or str(Path(args.db).parent / "records")
     if args.rebuild:
         base = Path(records).parent
@@ -274,9 +274,7 @@ def _catalog(args):
         try:      # (--sync merges first)
             n, seconds = merge.timed_merge(args.db, records, sync=args.sync)
             print(f"taprelax: merged {n} records into {args.db} in {seconds:.2f} s", file=sys.stderr)
-        except CatalogError as exc:
-            if "cannot be written now" not in str(exc):
-                raise
+        except CatalogBusy as exc:
             _say("warning", exc)          # locked by another process: shown from the records meanwhile
     cat = Catalog(args.db, create=False, records=records)
     if args.datasets:

@@ -280,16 +280,16 @@ def test_a_dry_run_writes_nothing_even_as_an_unprivileged_user(workdir):
     assert "Traceback" not in out and _stamp(results) == before
     assert not [p for p in results.iterdir() if p.name.startswith("catalog.sqlite-")]
     setpriv = shutil.which("setpriv")
-    if setpriv is None:
-        pytest.skip("no setpriv to run as an unprivileged user")
+    user = [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable] if setpriv else None
+    if user is None or subprocess.run([*user, "-c", "import snakemake, analysis"], cwd="/", env=_env(HOME="/tmp"),
+                                      capture_output=True).returncode != 0:
+        pytest.skip("no unprivileged user that can import this installation (setpriv, a readable interpreter)")
     for p in [results, *results.rglob("*")]:
         p.chmod(p.stat().st_mode & ~0o222)
-    wd.chmod(0o755)
     try:
-        cmd = [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable, "-m", "snakemake",
-               "-s", str(ROOT / "Snakefile"), "-d", str(wd), "--configfile", str(wd / "sweep.yaml"), "--cores", "1",
-               "-n", "--no-lock" if False else "--nolock"]
-        proc = subprocess.run(cmd, capture_output=True, text=True, cwd="/", env=_env(HOME="/tmp"))
+        proc = subprocess.run([*user, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(wd), "--configfile",
+                               str(wd / "sweep.yaml"), "--cores", "1", "-n", "--nolock"],
+                              capture_output=True, text=True, cwd="/", env=_env(HOME="/tmp"))
         text = proc.stdout + proc.stderr
         assert proc.returncode == 0 and "Traceback" not in text, text[-3000:]
         assert _stamp(results) == before
@@ -329,7 +329,7 @@ def test_a_same_size_same_mtime_corruption_is_rebuilt_by_the_next_run(workdir, c
     seg.write_bytes(bytes(data))
     os.utime(seg, ns=(st.st_atime_ns, st.st_mtime_ns))
     dry = snakemake(wd, "-n")
-    assert str(seg) in dry and "simulate_mc" in dry and not list(seg.parent.glob("*.corrupt-*"))
+    assert str(seg.relative_to(wd)) in dry and "simulate_mc" in dry and not list(seg.parent.glob("*.corrupt-*"))
     snakemake(wd)
     assert_same_realization(seg, keep)
     assert len(list(seg.parent.glob("*.corrupt-*"))) == 1                # kept, not deleted
@@ -345,8 +345,10 @@ def test_a_simulation_job_run_as_the_rule_runs_it_never_opens_the_catalog(workdi
     seg = wd / "results/segments/t/gamma~0.2/seed~1/taps~0-1.nc"
     seg.unlink()
     out = snakemake(wd, "-n", "-p", "--forcerun", "simulate_mc", str(seg.relative_to(wd)))
-    line = next(ln.strip() for ln in out.splitlines() if " segment " in ln and "taps~0-1.nc" in ln)
+    line = next(ln.strip() for ln in out.splitlines() if " segment " in ln
+                and f"--out '{seg.relative_to(wd)}'" in ln)
     argv = shlex.split(line.split(" > ")[0])
+    argv = argv[argv.index(sys.executable):]                 # after Snakemake's own label
     assert argv[1:3] == ["-m", "analysis.cli"] and "--catalog" not in argv
     catalog = str((wd / "results/catalog.sqlite").resolve())
     log = tmp_path / "opened.txt"
@@ -361,6 +363,6 @@ def test_a_simulation_job_run_as_the_rule_runs_it_never_opens_the_catalog(workdi
               "sys.argv = ['taprelax', *sys.argv[1:]]\n"
               "runpy.run_module('analysis.cli', run_name='__main__')\n")
     proc = subprocess.run([sys.executable, "-c", driver, *argv[3:]], cwd=wd, env=_env(), capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert seg.is_file() and not log.exists(), log.read_text() if log.exists() else ""
+    assert proc.returncode == 0 and seg.is_file(), (argv, proc.stdout[-2000:], proc.stderr[-2000:])
+    assert not log.exists(), log.read_text() if log.exists() else ""
     assert (wd / "results/records/segments/t/gamma~0.2/seed~1/taps~0-1.nc.json").is_file()

@@ -15,7 +15,6 @@ import pytest
 from analysis.config.scene import SceneError
 from analysis.config.sweep import load_config, segment_bounds
 from analysis.run import cost
-from analysis.store.catalog import Catalog
 from hostile_helpers import MC_TINY, cli, write_config
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -250,8 +249,9 @@ def test_plan_counts_a_start_for_every_job(tmp_path, capsys, monkeypatch):
 
 @pytest.fixture
 def catalog(tmp_path):
+    from analysis.store.merge import CatalogWriter
     db = tmp_path / "catalog.sqlite"
-    cat = Catalog(db)
+    cat = CatalogWriter(db)
     for seed in range(300):              # more than one page of rows
         cat.start(tmp_path / f"r{seed}.nc", {"model": "mc", "n_particles": 72, "tap": {"gamma": 0.2}}, seed, 2,
                   sweep="s", swept=["tap.gamma"])

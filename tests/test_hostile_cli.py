@@ -124,10 +124,10 @@ def test_a_rerun_with_fewer_taps_does_not_throw_away_the_taps_a_file_holds(capsy
 
 
 def test_the_catalog_names_an_unknown_key_and_odd_where(capsys, tmp_path, realization_file):
-    from analysis.store.catalog import Catalog
+    from analysis.store.merge import CatalogWriter
     from analysis.config.scene import load as load_scene
     db = tmp_path / "catalog.sqlite"
-    cat = Catalog(db)
+    cat = CatalogWriter(db)
     cat.start(realization_file, load_scene(MC_TINY), 0, 0, sweep="s", swept=["tap.gamma"])
     cat.complete(realization_file)
     rc, err = cli(capsys, "catalog", "--db", db, "--where", "nokey=1")
@@ -155,11 +155,11 @@ def catalogued_copy(tmp_path, realization_file, name, sets=(), swept=("tap.gamma
     """A copy of the realization as `name`, recorded complete in tmp_path/catalog.sqlite (sweep s)
     as a run of mc_tiny with the overrides `sets`, swept over `swept`."""
     import shutil
-    from analysis.store.catalog import Catalog
+    from analysis.store.merge import CatalogWriter
     from analysis.config.scene import load as load_scene
     f = tmp_path / name
     shutil.copyfile(realization_file, f)
-    cat = Catalog(tmp_path / "catalog.sqlite")
+    cat = CatalogWriter(tmp_path / "catalog.sqlite")
     cat.start(f, load_scene(MC_TINY, list(sets)), 0, 0, sweep="s", swept=list(swept))
     cat.complete(f)
     return f

@@ -31,7 +31,7 @@ def test_the_workflow_rebuilds_deleted_truncated_and_modified_files_and_the_cata
     import subprocess
     import sys
     import netCDF4
-    from analysis.store.catalog import Catalog
+    from analysis.store.merge import CatalogWriter
     from test_realization import assert_same_realization
     cfg = {"sweeps": {"s": {"scene": str(MC_TINY), "seeds": 1, "taps": 2, "segment": {"taps": 1},
                             "sweep": {"tap.gamma": [0.2]}, "analyses": ["nu_vs_tap"]}}}
@@ -57,20 +57,20 @@ def test_the_workflow_rebuilds_deleted_truncated_and_modified_files_and_the_cata
     keep.mkdir()
     for f in [real] + segs:
         shutil.copyfile(f, keep / f.name)
-    cat = Catalog(tmp_path / "results/catalog.sqlite")
+    cat = CatalogWriter(tmp_path / "results/catalog.sqlite")
 
     real.unlink()                                                   # deleted
     segs[1].write_bytes(segs[1].read_bytes()[:3000])               # truncated segment
     with netCDF4.Dataset(segs[0], "a") as ds:                       # modified segment
         ds["nu"][0] = 0.5
-    out = snakemake("-n")                                           # seen before any job, named
-    assert "taps~0-1.nc" in out and "taps~2-2.nc" in out and "set aside" in out
-    assert len(list(segs[0].parent.glob("*.corrupt-*"))) == 2      # kept, not deleted
+    out = snakemake("-n")                                           # seen before any job, named; nothing moved
+    assert "taps~0-1.nc" in out and "taps~2-2.nc" in out and "sets it aside" in out
+    assert not list(segs[0].parent.glob("*.corrupt-*"))
     assert dict(re.findall(r"^(simulate_mc|realization)\s+(\d+)$", out, re.M)) == {"realization": "1", "simulate_mc": "2"}
-    assert cat.realizations(columns=["status"])["status"][0] == "missing"
     rc, err = cli(capsys, "pull", "--db", tmp_path / "results/catalog.sqlite", "--sweep", "s", "--out", tmp_path / "p.nc")
-    assert rc == 2 and real.name in err and "missing" in err and "rerun the workflow" in err, err
+    assert rc == 2 and real.name in err and "gone" in err and "rerun the workflow" in err, err
     snakemake()
+    assert len(list(segs[0].parent.glob("*.corrupt-*"))) == 2      # set aside by the run: kept, not deleted
     for f in [real] + segs:
         assert_same_realization(f, keep / f.name)                   # rebuilt bit for bit
     assert cat.realizations(columns=["status"])["status"][0] == "complete" and cat.sync() == 0
@@ -79,5 +79,7 @@ def test_the_workflow_rebuilds_deleted_truncated_and_modified_files_and_the_cata
         ds["nu"][0] = 0.5
     rc, err = cli(capsys, "pull", "--db", tmp_path / "results/catalog.sqlite", "--sweep", "s", "--out", tmp_path / "p.nc")
     assert rc == 2 and real.name in err and "SHA-256" in err and "rerun the workflow" in err
-    assert planned() == {"realization": 1, "aggregate": 1}          # set aside, to be combined again
+    assert planned() == {"realization": 1, "aggregate": 1}          # to be set aside and combined again
+    subprocess.run([sys.executable, "-m", "analysis.cli", "catalog", "--db", str(tmp_path / "results/catalog.sqlite"),
+                    "--sync", "--columns", "path"], check=True, capture_output=True)
     assert cat.realizations(columns=["status"])["status"][0] == "modified"

@@ -54,8 +54,8 @@ def size_sweep(beds, names=("n72_0", "n72_1", "n96_0", "n96_1")):
 def catalogued(tmp_path, beds, names, swept):
     """A catalog in tmp_path recording the realizations `names` as sweep s over `swept`."""
     from analysis.config.scene import load as load_scene
-    from analysis.store.catalog import Catalog
-    cat = Catalog(tmp_path / "catalog.sqlite")
+    from analysis.store.merge import CatalogWriter
+    cat = CatalogWriter(tmp_path / "catalog.sqlite")
     for n in names:
         f, sets, seed = beds[n]
         cat.start(f, load_scene(MC_TINY, list(sets)), seed, 2, sweep="s", swept=swept)

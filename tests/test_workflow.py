@@ -126,7 +126,7 @@ def test_catalog_lists_what_was_run(workdir):
     assert set(cat.realizations(where={"tap.gamma": 0.4})["seed"]) == {0, 1}
     assert set(cat.realizations(where={"tap__gamma": 0.4})["seed"]) == {0, 1}   # as the files spell it
     assert all(len(c) == 64 for c in df["checksum"])
-    assert cat.sync() == 0
+    assert CatalogWriter(workdir / "results" / "catalog.sqlite").sync() == 0
 
 
 def test_pull_gives_the_cube_and_the_catalog_lists_what_is_in_progress(workdir, tmp_path, capsys):
@@ -216,7 +216,7 @@ def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir, t
     out = victim_out(victim)
     victim.send_signal(signal.SIGKILL)
     assert run.wait(timeout=600) != 0
-    cat = Catalog(workdir / "results" / "catalog.sqlite")
+    cat = CatalogWriter(workdir / "results" / "catalog.sqlite")
     assert cat.sync() == 0                      # every complete row matches its file's checksum
     for _, row in cat.realizations(status="complete").iterrows():
         with xr.open_dataset(row["path"]) as ds:

@@ -76,6 +76,10 @@ class CatalogError(ValueError):
     does not hold; the message names the database or the key."""
 
 
+class CatalogBusy(CatalogError):
+    """A results database another process holds locked for longer than a connection waits."""
+
+
 class _Kept(sqlite3.Connection):
     """An in-memory database that outlives the `closing` of each query."""
 
@@ -156,7 +160,8 @@ class Catalog:
                 found = [r[0] for r in db.execute("PRAGMA quick_check")]
                 tables = {t: _columns(db, t) for t in _tables(db)}
         except sqlite3.OperationalError as exc:         # locked past the timeout, unreadable
-            raise CatalogError(f"results database {self.path} cannot be opened (sqlite: {exc})") from None
+            error = CatalogBusy if "locked" in str(exc) else CatalogError
+            raise error(f"results database {self.path} cannot be opened (sqlite: {exc})") from None
         except sqlite3.DatabaseError as exc:
             if "not a database" in str(exc):
                 raise CatalogError(f"results database {self.path} is not an SQLite database ({exc})") from None
@@ -434,7 +439,10 @@ def overlay(cat, records):
     try:
         tables = cat._check()
         if "realizations" not in tables:
-            raise CatalogError(f"{cat.path} has no realizations table")
+            if not set(tables) & {"datasets", "files", "merged", "failures"}:
+                raise CatalogError(f"{cat.path} is an SQLite database but not a taprelax catalog "
+                                   "(no realizations table)")
+            raise CatalogError(f"{cat.path} has lost its realizations table")
         with closing(cat._connect()) as src:
             pending = _pending(src, cat, records)
             if not pending:
@@ -442,8 +450,8 @@ def overlay(cat, records):
             cat.in_memory(src)
     except CatalogError as exc:
         pairs = iter_records(records)
-        if not pairs:
-            raise
+        if not pairs or not (isinstance(exc, CatalogBusy) or "lost its realizations table" in str(exc)):
+            raise                   # damaged or foreign: named, with what to do
         print(f"taprelax: warning: {exc}; showing what the records in {records} say "
               "(`taprelax catalog --rebuild` makes the database anew from them)", file=sys.stderr)
         cat.in_memory()

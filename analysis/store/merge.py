@@ -15,7 +15,7 @@ import time
 from contextlib import closing
 from pathlib import Path
 
-from analysis.store.catalog import SCHEMA, Catalog, CatalogError, _apply, _file_row, _pending, _tables
+from analysis.store.catalog import SCHEMA, Catalog, CatalogBusy, CatalogError, _apply, _file_row, _pending, _tables
 from analysis.store.records import file_stat, in_order, iter_records, other_record, realization_row, sha256
 
 def merge(path, records):
@@ -45,17 +45,17 @@ def merge(path, records):
     path = Path(path)
     if not path.exists() or _lost_its_table(path):
         return rebuild(path, records)
-    cat = Catalog(path)
     try:
+        cat = Catalog(path)
         with closing(cat._connect()) as db:
             db.execute("BEGIN IMMEDIATE")
             pending = _pending(db, cat, records)
             for p, r in pending:
                 _apply(db, cat, p, r)
             db.commit()
-    except sqlite3.OperationalError as exc:
+    except (sqlite3.OperationalError, CatalogBusy) as exc:
         waiting = len(iter_records(records))
-        raise CatalogError(f"results database {path} cannot be written now (sqlite: {exc}); the records in "
+        raise CatalogBusy(f"results database {path} cannot be written now ({exc}); the records in "
                            f"{records} ({waiting}) stay and the next merge (`taprelax catalog --merge`, the "
                            "workflow's next step) takes them") from None
     return len(pending)

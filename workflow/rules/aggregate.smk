@@ -14,7 +14,6 @@ rule aggregate:
         adaptive=lambda wc: bool(SWEEPS[wc.sweep].adaptive),
         rows=lambda wc: {REALIZATION.format(sweep=wc.sweep, point=p): i for i, p in enumerate(SWEEPS[wc.sweep].scenes)},
         analyses=lambda wc: SWEEPS[wc.sweep].analyses,
-        catalog=CATALOG,
         records=RECORDS,
     script:
         "../scripts/aggregate.py"
@@ -39,7 +38,6 @@ rule analysis:
         points=lambda wc: SWEEPS[wc.sweep].table.to_dict("records"),
         model=lambda wc: SWEEPS[wc.sweep].model,
         options=lambda wc: SWEEPS[wc.sweep].options.get(wc.kind, {}),
-        catalog=CATALOG,
         records=RECORDS,
     script:
         "../scripts/analysis.py"
@@ -83,7 +81,6 @@ rule compare:
         sweeps=lambda wc: COMPARISONS[wc.name]["sweeps"],
         swept=lambda wc: {s: SWEEPS[s].swept for s in COMPARISONS[wc.name]["sweeps"]},
         title=lambda wc: COMPARISONS[wc.name].get("title", wc.name),
-        catalog=CATALOG,
         records=RECORDS,
     script:
         "../scripts/compare.py"

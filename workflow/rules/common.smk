@@ -86,10 +86,10 @@ class Interpreter:
 TAPRELAX = Interpreter(sys.executable)
 
 
-
 def _read_only_invocation():
-    """Whether this Snakemake invocation only reads (a dry run, --touch aside: a listing, a
-    graph, a summary, a lint): then nothing under results/ nor the catalog is written."""
+    """Whether this Snakemake invocation only reads (a dry run, --touch, a listing, a graph, a
+    summary, a lint) or is a job's own parse: then nothing under results/ nor the catalog is
+    written here."""
     if not workflow.is_main_process:
         return True
     try:

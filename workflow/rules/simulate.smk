@@ -70,6 +70,7 @@ rule realization:
         records=RECORDS,
         sweep=lambda wc: wc.sweep,
         swept=lambda wc: ",".join(SWEEPS[wc.sweep].keys.values()),
+        damaged=lambda wc: str(Path(REALIZATION.format(sweep=wc.sweep, point=wc.point)).resolve()) in DAMAGED,
     shell:
         "{params.taprelax} combine {input:q} --out {output:q} --records {params.records:q} --sweep {params.sweep:q} "
         "--swept {params.swept:q} > {log:q} 2>&1"
