@@ -1,5 +1,6 @@
 """The `taprelax` command line."""
 import argparse
+import os
 import sys
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -33,13 +34,16 @@ def _segment_of(args):
 
 def _records_folder(args):
     """The records folder of a command: --records, else records/ beside --catalog's database."""
-    import os
     if getattr(args, "records", None) or not getattr(args, "catalog", None):
         return getattr(args, "records", None)
     return os.path.join(os.path.dirname(args.catalog), "records")
 
 
 def _catalog_entry_of(args):
+    if getattr(args, "catalog", None) is not None:        # a bad database is refused before any work
+        from analysis.store.catalog import Catalog
+        if os.path.lexists(args.catalog) or not str(args.catalog):
+            Catalog(args.catalog, create=False)
     return CatalogEntry(records=_records_folder(args), catalog=args.catalog, realization=getattr(args, "realization", None),
                         realization_taps=getattr(args, "realization_taps", None), sweep=getattr(args, "sweep", None),
                         swept=tuple(k for k in getattr(args, "swept", "").split(",") if k))
@@ -515,7 +519,6 @@ def main(argv=None):
     p.add_argument("--db", default="results/catalog.sqlite", help="use measured wall times from here when present")
     p.set_defaults(func=_plan)
     args = parser.parse_args(argv)     # a malformed command line: argparse's usage line, exit 2
-    import os
     try:
         if getattr(args, "out", None) and args.command in ("simulate", "segment", "combine") and os.path.islink(args.out):
             raise scenes.SceneError(f"--out {args.out}: is a symbolic link (to {os.readlink(args.out)}); give the file "
