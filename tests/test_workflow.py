@@ -15,6 +15,7 @@ import yaml
 
 from analysis.store import cf
 from analysis.store.catalog import Catalog
+from analysis.store.merge import CatalogWriter
 from test_realization import assert_same_realization
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -125,7 +126,7 @@ def test_catalog_lists_what_was_run(workdir):
     assert set(cat.realizations(where={"tap.gamma": 0.4})["seed"]) == {0, 1}
     assert set(cat.realizations(where={"tap__gamma": 0.4})["seed"]) == {0, 1}   # as the files spell it
     assert all(len(c) == 64 for c in df["checksum"])
-    assert cat.sync() == 0
+    assert CatalogWriter(workdir / "results" / "catalog.sqlite").sync() == 0
 
 
 def test_pull_gives_the_cube_and_the_catalog_lists_what_is_in_progress(workdir, tmp_path, capsys):
@@ -142,7 +143,7 @@ def test_pull_gives_the_cube_and_the_catalog_lists_what_is_in_progress(workdir, 
     assert main(["catalog", "--db", db, "--in-progress"]) == 0
     assert "(no rows)" in capsys.readouterr().out            # everything finished
     scene = yaml.safe_load(xr.open_dataset(workdir / "results/realizations/smoke/gamma~0.2/seed~0.nc").attrs["scene"])
-    cat = Catalog(tmp_path / "catalog.sqlite")                # a chained realization between two segments
+    cat = CatalogWriter(tmp_path / "catalog.sqlite")          # a chained realization between two segments
     cat.start(tmp_path / "r.nc", scene, 0, 90000, sweep="long", taps_done=1999)
     cat.progress(tmp_path / "r.nc", 4000)
     assert main(["catalog", "--db", str(tmp_path / "catalog.sqlite"), "--in-progress", "--format", "csv"]) == 0
@@ -215,7 +216,7 @@ def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir, t
     out = victim_out(victim)
     victim.send_signal(signal.SIGKILL)
     assert run.wait(timeout=600) != 0
-    cat = Catalog(workdir / "results" / "catalog.sqlite")
+    cat = CatalogWriter(workdir / "results" / "catalog.sqlite")
     assert cat.sync() == 0                      # every complete row matches its file's checksum
     for _, row in cat.realizations(status="complete").iterrows():
         with xr.open_dataset(row["path"]) as ds:
