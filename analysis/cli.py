@@ -524,7 +524,7 @@ def main(argv=None):
     p.set_defaults(func=_plan)
     args = parser.parse_args(argv)     # a malformed command line: argparse's usage line, exit 2
     if args.func is _simulate:
-        _numba_without_scipy()
+        __import__("simcore.compiler").compiler.load_numpy_support_lean()
     try:
         if getattr(args, "out", None) and args.command in ("simulate", "segment", "combine") and os.path.islink(args.out):
             raise scenes.SceneError(f"--out {args.out}: is a symbolic link (to {os.readlink(args.out)}); give the file "
@@ -564,27 +564,6 @@ def main(argv=None):
                  + (f" (the full traceback is in {log}; please report it)" if log else ""))
         return 1
     return 0
-
-
-def _numba_without_scipy():
-    """Let numba load its implementations of numpy without scipy's linear algebra or cffi.
-
-    The first kernel a process loads from numba's cache makes numba import its numpy
-    implementations and typing extensions: numba.np.arraymath imports scipy.linalg to see
-    whether BLAS is there (for the inner products of np.convolve and np.correlate), and
-    numba.core.typing.cffi_utils imports cffi and its C parser (to type cffi functions);
-    no simcore kernel calls either, and together they are a large part of a small job's
-    start-up.  Those two modules are imported here with scipy.linalg and cffi marked
-    absent, then both are importable again as before; a module already imported, or
-    whose library is, is left alone."""
-    for module, library in (("numba.np.arraymath", "scipy.linalg"), ("numba.core.typing.cffi_utils", "cffi")):
-        if module in sys.modules or library in sys.modules:
-            continue
-        sys.modules[library] = None
-        try:
-            __import__(module)
-        finally:
-            del sys.modules[library]
 
 
 def _say(kind, exc):

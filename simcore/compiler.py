@@ -229,3 +229,29 @@ def schedule_modules(*modules):
         for f in vars(module).values():
             if isinstance(f, Dispatcher) and f.py_func.__module__ == module.__name__:
                 parallel_schedule(f)
+
+
+def load_numpy_support_lean():
+    """Let numba load its implementations of numpy without scipy's linear algebra or cffi.
+
+    The first kernel a process loads from numba's cache makes numba import its numpy
+    implementations and typing extensions: numba.np.arraymath imports scipy.linalg to see
+    whether BLAS is there (for the inner products of np.convolve and np.correlate), and
+    numba.core.typing.cffi_utils imports cffi and its C parser (to type cffi functions);
+    no simcore kernel calls either, and together they are a large part of a small job's
+    start-up.  Those two modules are imported here with scipy.linalg and cffi marked
+    absent, then both are importable again as before; a module already imported, or
+    whose library is, is left alone.
+
+    Returns
+    -------
+    None
+    """
+    for module, library in (("numba.np.arraymath", "scipy.linalg"), ("numba.core.typing.cffi_utils", "cffi")):
+        if module in sys.modules or library in sys.modules:
+            continue
+        sys.modules[library] = None
+        try:
+            __import__(module)
+        finally:
+            del sys.modules[library]
