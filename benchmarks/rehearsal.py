@@ -17,6 +17,8 @@ with the load and the CPU time of its process tree:
   of the results against the catalog, from a cProfile run of the dry run, with the
   functions that take the most time;
 - catalog_sync: `taprelax catalog --sync`;
+- catalog_merge, catalog_rebuild: `taprelax catalog --merge` (the job records into the
+  database) and `--rebuild` (the database anew from the files and records alone);
 - pull: `taprelax pull` of one sweep (`--pull-sweep`);
 - plan: `taprelax plan config/paper_mc_full.yaml` (with the rehearsal's catalog).
 
@@ -269,6 +271,11 @@ def rehearse(folder, repeats=2, sweep="mc_lift"):
                  folder, logs / "catalog_sync.log")
     run["ok"] = run["rc"] == 0
     steps["catalog_sync"] = run
+    for name, flag in (("catalog_merge", "--merge"), ("catalog_rebuild", "--rebuild")):
+        run = _timed([*cli, "catalog", "--db", "results/catalog.sqlite", flag, "--format", "csv"],
+                     folder, logs / f"{name}.log")
+        run["ok"] = run["rc"] == 0
+        steps[name] = run
     out = folder / f"pull_{sweep}.nc"
     out.unlink(missing_ok=True)
     run = _timed([*cli, "pull", "--db", "results/catalog.sqlite", "--sweep", sweep, "--out", out.name],
