@@ -280,10 +280,17 @@ def test_a_dry_run_writes_nothing_even_as_an_unprivileged_user(workdir):
     assert "Traceback" not in out and _stamp(results) == before
     assert not [p for p in results.iterdir() if p.name.startswith("catalog.sqlite-")]
     setpriv = shutil.which("setpriv")
-    user = [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable] if setpriv else None
-    if user is None or subprocess.run([*user, "-c", "import snakemake, analysis"], cwd="/", env=_env(HOME="/tmp"),
-                                      capture_output=True).returncode != 0:
+    nobody = [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups"] if setpriv else None
+    # nobody, or nobody keeping only the right to read every file (the interpreter may lie in a
+    # folder only root enters): writes are refused either way
+    users = [nobody + caps + [sys.executable] for caps in ([], ["--inh-caps=+dac_read_search",
+                                                                "--ambient-caps=+dac_read_search"])] if nobody else []
+    user = next((u for u in users if subprocess.run([*u, "-c", "import snakemake, analysis"], cwd="/",
+                                                    env=_env(HOME="/tmp"), capture_output=True).returncode == 0), None)
+    if user is None:
         pytest.skip("no unprivileged user that can import this installation (setpriv, a readable interpreter)")
+    for p in [wd, *(wd / ".snakemake").rglob("*")]:     # Snakemake's own folder is the user's; results/ is not
+        os.chown(p, 65534, 65534)
     for p in [results, *results.rglob("*")]:
         p.chmod(p.stat().st_mode & ~0o222)
     try:
