@@ -197,23 +197,23 @@ def victim_out(proc):
 def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir, tmp_path):
     """SIGKILL in the middle of a segment: the rerun continues from the last finished
     segment and the realization equals one uninterrupted run."""
-    write_sweep(workdir, sweep={"tap.gamma": [0.2, 0.3]}, seeds=3, taps=40, segment={"taps": 20})
+    write_sweep(workdir, sweep={"tap.gamma": [0.2, 0.3]}, seeds=3, taps=120, segment={"taps": 60})
     cmd = [sys.executable, "-m", "snakemake", "-s", str(ROOT / "Snakefile"), "-d", str(workdir),
            "--configfile", str(workdir / "sweep.yaml"), "--cores", "1"]
     run = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     victim = None
-    deadline = time.time() + 300            # the 21-40 segments start once a 0-20 one is done
+    deadline = time.time() + 300            # the 61-120 segments start once a 0-60 one is done
     while victim is None and time.time() < deadline:
         for p in psutil.process_iter(["cmdline"]):
             argv = p.info["cmdline"] or []
-            if "segment" in argv and "--out" in argv and "taps~21-40.nc" in " ".join(argv) \
+            if "segment" in argv and "--out" in argv and "taps~61-120.nc" in " ".join(argv) \
                     and _cwd(p) == workdir.resolve():              # this test's job, not another run's
                 victim = p
                 break
         time.sleep(0.2)
     assert victim is not None, "no simulation job started"
-    time.sleep(1.0)
     out = victim_out(victim)
+    time.sleep(1.0)                         # 60 taps of a job that has started: a few seconds
     victim.send_signal(signal.SIGKILL)
     assert run.wait(timeout=600) != 0
     cat = CatalogWriter(workdir / "results" / "catalog.sqlite")
@@ -223,7 +223,7 @@ def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir, t
             assert ds.attrs["status"] == "complete" and ds.attrs["taps_done"] == row["taps_done"]
     killed = workdir / out
     assert not killed.exists()                  # the killed job left no file
-    assert (killed.parent / "taps~0-20.nc").exists()          # the segment before it is kept
+    assert (killed.parent / "taps~0-60.nc").exists()          # the segment before it is kept
     final = workdir / "results/realizations" / killed.parent.relative_to(workdir / "results/segments")
     final = final.with_suffix(".nc")
     assert final.relative_to(workdir).as_posix() not in set(
@@ -232,7 +232,7 @@ def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir, t
     assert planned(workdir, "--until", "realization") == {}
     df = cat.realizations(status="complete")
     df = df[df["gamma"].isin([0.2, 0.3])]           # the points of the current sweep
-    assert len(df) == 6 and set(df["taps_done"]) == {40}
+    assert len(df) == 6 and set(df["taps_done"]) == {120}
     assert len(cat.realizations(status="running")) == 0
     for f in realizations(workdir):
         with xr.open_dataset(f) as ds:
@@ -242,7 +242,7 @@ def test_a_killed_job_leaves_no_corrupt_file_and_a_consistent_catalog(workdir, t
     from analysis.cli import main
     fresh = tmp_path / "fresh.nc"
     assert main(["simulate", str(workdir / ".test/config/scenes/mc_tiny.yaml"), "--set", f"tap.gamma={gamma}",
-                 "--seed", str(seed), "--taps", "40", "--out", str(fresh)]) == 0
+                 "--seed", str(seed), "--taps", "120", "--out", str(fresh)]) == 0
     assert_same_realization(final, fresh)
 
 

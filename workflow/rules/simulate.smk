@@ -73,4 +73,4 @@ rule realization:
         damaged=lambda wc: str(Path(REALIZATION.format(sweep=wc.sweep, point=wc.point)).resolve()) in DAMAGED,
     shell:
         "{params.taprelax} combine {input:q} --out {output:q} --records {params.records:q} --sweep {params.sweep:q} "
-        "--swept {params.swept:q} > {log:q} 2>&1"
+        "--swept={params.swept:q} > {log:q} 2>&1"
